@@ -1,0 +1,159 @@
+"""Force kernels: each adds one force law into the accumulator ``f`` of shape ``(n, d)``.
+
+The state ``Y`` has shape ``(n, 2, d)``: ``Y[i, 0]`` is x_i (m), ``Y[i, 1]`` is v_i (m/s).
+Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]``.
+"""
+
+import math
+
+from numba import njit
+
+from .layout import (
+    PP_DRAG,
+    PP_M,
+    PP_MINV,
+    PP_QB,
+    SP_KD,
+    SP_KS,
+    SP_REST,
+    VX_AXIS,
+    VX_C,
+    VX_CORE,
+    VX_MAG,
+    VX_PULL,
+    VX_TIGHT,
+)
+
+
+@njit(cache=True, _nrt=False)
+def add_gravity(pp, g, f):
+    """f_i += m_i g for every free particle."""
+    n, d = f.shape
+    for i in range(n):
+        if pp[i, PP_MINV] > 0.0:
+            m = pp[i, PP_M]
+            for a in range(d):
+                f[i, a] += m * g[a]
+
+
+@njit(cache=True, _nrt=False)
+def add_drag(pp, Y, f):
+    """Viscous drag f_i += -k_i v_i."""
+    n, d = f.shape
+    for i in range(n):
+        k = pp[i, PP_DRAG]
+        for a in range(d):
+            f[i, a] -= k * Y[i, 1, a]
+
+
+@njit(cache=True, _nrt=False)
+def add_magnetic(pp, Y, f):
+    """Lorentz force f_i += q_i v_i x B (pp holds q*B); in 2-D B is the out-of-plane scalar."""
+    n, d = f.shape
+    if d == 2:
+        for i in range(n):
+            qbz = pp[i, PP_QB + 2]
+            f[i, 0] += qbz * Y[i, 1, 1]
+            f[i, 1] -= qbz * Y[i, 1, 0]
+    else:
+        for i in range(n):
+            bx = pp[i, PP_QB]
+            by = pp[i, PP_QB + 1]
+            bz = pp[i, PP_QB + 2]
+            vx = Y[i, 1, 0]
+            vy = Y[i, 1, 1]
+            vz = Y[i, 1, 2]
+            f[i, 0] += vy * bz - vz * by
+            f[i, 1] += vz * bx - vx * bz
+            f[i, 2] += vx * by - vy * bx
+
+
+@njit(cache=True, _nrt=False)
+def add_control(ctrl, f):
+    """f_i += u_i, the control force set from outside."""
+    n, d = f.shape
+    for i in range(n):
+        for a in range(d):
+            f[i, a] += ctrl[i, a]
+
+
+@njit(cache=True, _nrt=False)
+def add_springs(Y, sp_ij, sp_par, f):
+    """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
+
+    f_i = -[ks (L - r) + kd (dv . dx) / L] dx / L,   f_j = -f_i.
+
+    At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
+    coincident end points give a finite force.
+    """
+    d = f.shape[1]
+    for s in range(sp_ij.shape[0]):
+        i = sp_ij[s, 0]
+        j = sp_ij[s, 1]
+        ll = 0.0
+        for a in range(d):
+            dxa = Y[i, 0, a] - Y[j, 0, a]
+            ll += dxa * dxa
+        ll = math.sqrt(ll)
+        if ll == 0.0:
+            continue
+        inv = 1.0 / ll
+        vdot = 0.0
+        for a in range(d):
+            vdot += (Y[i, 1, a] - Y[j, 1, a]) * (Y[i, 0, a] - Y[j, 0, a])
+        mag = sp_par[s, SP_KS] * (ll - sp_par[s, SP_REST]) + sp_par[s, SP_KD] * vdot * inv
+        for a in range(d):
+            fa = -mag * (Y[i, 0, a] - Y[j, 0, a]) * inv
+            f[i, a] += fa
+            f[j, a] -= fa
+
+
+@njit(cache=True, _nrt=False)
+def add_vortices(Y, vort, f):
+    """Vortex and tornado fields (the seed's approximation, softened on the axis).
+
+    With r the offset of x from the axis and R_c = sqrt(|r|^2 + core^2):
+    f = magnitude (axis x r) / R_c^(tightness + 1) + pull axis / R_c.
+    Far from the axis the swirl has strength magnitude / R^tightness; on the axis it is 0 and
+    the pull is finite. In 2-D the axis is out of the plane and the pull does not apply.
+    """
+    n, d = f.shape
+    for k in range(vort.shape[0]):
+        mag = vort[k, VX_MAG]
+        tight = vort[k, VX_TIGHT]
+        pull = vort[k, VX_PULL]
+        core2 = vort[k, VX_CORE] * vort[k, VX_CORE]
+        ax = vort[k, VX_AXIS]
+        ay = vort[k, VX_AXIS + 1]
+        az = vort[k, VX_AXIS + 2]
+        for i in range(n):
+            rx = Y[i, 0, 0] - vort[k, VX_C]
+            ry = Y[i, 0, 1] - vort[k, VX_C + 1]
+            if d == 2:
+                rc = math.sqrt(rx * rx + ry * ry + core2)
+                s = mag / rc ** (tight + 1.0)
+                f[i, 0] -= s * ry
+                f[i, 1] += s * rx
+            else:
+                rz = Y[i, 0, 2] - vort[k, VX_C + 2]
+                along = rx * ax + ry * ay + rz * az
+                rx -= along * ax
+                ry -= along * ay
+                rz -= along * az
+                rc = math.sqrt(rx * rx + ry * ry + rz * rz + core2)
+                s = mag / rc ** (tight + 1.0)
+                p = pull / rc
+                f[i, 0] += s * (ay * rz - az * ry) + p * ax
+                f[i, 1] += s * (az * rx - ax * rz) + p * ay
+                f[i, 2] += s * (ax * ry - ay * rx) + p * az
+
+
+@njit(cache=True, _nrt=False)
+def copy_xv(Y, fxv):
+    """Copy positions and velocities into ``fxv[1]`` and ``fxv[2]``, contiguous ``(n, d)``."""
+    n = Y.shape[0]
+    d = Y.shape[2]
+    for i in range(n):
+        for a in range(d):
+            fxv[1, i, a] = Y[i, 0, a]
+            fxv[2, i, a] = Y[i, 1, a]

@@ -1,0 +1,77 @@
+"""Column layout of the packed scene arrays shared by the Python front end and the kernels.
+
+A scene is packed into a handful of plain arrays so that one compiled call advances it:
+
+- ``Y``      ``(n, 2, d)`` state: ``Y[i, 0]`` = x_i, ``Y[i, 1]`` = v_i; its flat form is the solver
+  interface's ``[x1, v1, x2, v2, ...]``.
+- ``pp``     ``(n, PP_COLS)`` per-particle parameters (columns below).
+- ``g``      ``(3,)`` gravitational acceleration (m/s^2); only the first ``d`` entries are used.
+- ``flags``  ``(N_FLAGS,)`` int64 switches: a force whose flag is 0 costs nothing.
+- ``ctrl``   ``(n, d)`` control force (N), set from outside between steps.
+- ``sp_ij``  ``(n_springs, 2)`` int64 spring end points; ``sp_par`` ``(n_springs, SP_COLS)``.
+- ``vort``   ``(n_vortices, VX_COLS)`` vortex / tornado rows.
+- ``planes`` ``(n_planes, PL_COLS)`` collision planes (unit normals).
+- ``work``   ``(WORK_ROWS, n, 2, d)`` scratch states owned by the system (no allocation per step).
+- ``fxv``    ``(3, n, d)`` force accumulator, then contiguous copies of x and v for a user field.
+
+numba freezes these integers into the compiled kernels and keys its on-disk cache by each kernel's
+own file, so after changing a value here delete the ``__pycache__`` folders under ``sim/kernels``.
+"""
+
+# per-particle columns of ``pp``
+PP_M = 0  # mass (kg), inf for a pinned particle
+PP_MINV = 1  # inverse mass (1/kg), 0 for a pinned particle
+PP_DRAG = 2  # viscous drag coefficient k (kg/s), f = -k v
+PP_QB = 3  # q*B (C*T), three columns; in 2-D only the out-of-plane column PP_QB + 2 is used
+PP_COLS = 6
+
+# switches in ``flags``
+F_GRAVITY = 0
+F_DRAG = 1
+F_MAGNETIC = 2
+F_CONTROL = 3
+N_FLAGS = 8
+
+# spring columns of ``sp_par``
+SP_KS = 0  # stiffness (N/m)
+SP_KD = 1  # damping (kg/s)
+SP_REST = 2  # rest length (m)
+SP_COLS = 3
+
+# vortex columns of ``vort``: centre (3), unit axis (3), magnitude, tightness, pull, core radius
+VX_C = 0
+VX_AXIS = 3
+VX_MAG = 6
+VX_TIGHT = 7
+VX_PULL = 8
+VX_CORE = 9
+VX_COLS = 10
+
+# plane columns of ``planes``: point (3), unit normal (3), restitution, friction, eps, rest speed
+PL_P = 0
+PL_N = 3
+PL_KR = 6
+PL_KF = 7
+PL_EPS = 8
+PL_REST = 9
+PL_COLS = 10
+
+# rows of ``work``
+W_Y0 = 0  # state at the start of the step (restored on divergence)
+W_K1 = 1
+W_K2 = 2
+W_K3 = 3
+W_K4 = 4
+W_TMP = 5
+WORK_ROWS = 6
+
+# integrator codes
+M_EULER = 0
+M_SYMPLECTIC_EULER = 1
+M_MIDPOINT = 2
+M_RK4 = 3
+M_VERLET = 4
+
+# status codes returned by the advance kernels
+OK = 0
+DIVERGED = 1

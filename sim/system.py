@@ -1,0 +1,245 @@
+"""``ParticleSystem``: particles, their forces and planes, and the solver interface.
+
+The solver interface is Witkin & Baraff's: ``state_dim``, ``get_state``/``set_state`` on the flat
+state ``[x1, v1, x2, v2, ...]`` and ``deriv`` returning ``[v1, f1/m1, v2, f2/m2, ...]``. ``step``
+and ``run`` advance the system with a named integrator in one compiled call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import _checks as ck
+from .errors import DivergenceError
+from .forces import Force
+from .kernels import integrate as kint
+from .kernels.layout import (
+    M_EULER,
+    M_MIDPOINT,
+    M_RK4,
+    M_SYMPLECTIC_EULER,
+    M_VERLET,
+)
+from .plane import Plane
+from .scene import PackedScene
+
+METHOD_CODES: dict[str, int] = {
+    "euler": M_EULER,
+    "symplectic_euler": M_SYMPLECTIC_EULER,
+    "midpoint": M_MIDPOINT,
+    "rk4": M_RK4,
+    "verlet": M_VERLET,
+}
+METHODS: tuple[str, ...] = tuple(METHOD_CODES)
+
+DEFAULT_MAX_ABS = 1e12
+
+
+def _method_code(method: str) -> int:
+    code = METHOD_CODES.get(method)
+    if code is None:
+        raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
+    return code
+
+
+def _check_dt(dt: float) -> float:
+    if not (isinstance(dt, (int, float)) and 0.0 < dt < math.inf):
+        raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+    return float(dt)
+
+
+class ParticleSystem:
+    """``n`` point masses in ``d`` = 2 or 3 dimensions with forces and collision planes.
+
+    :param x: positions (m), shape ``(n, d)``.
+    :param v: velocities (m/s), shape ``(n, d)``; zeros when omitted.
+    :param m: masses (kg) > 0, a scalar or shape ``(n,)``; ``inf`` pins a particle (no force moves
+        it and planes ignore it; it keeps its velocity, zero for a fixed anchor).
+    :param t: start time (s).
+    :param max_abs: a state entry larger than this in magnitude counts as divergence.
+    """
+
+    def __init__(self, x: ArrayLike, v: ArrayLike | None = None, m: ArrayLike = 1.0, *,
+                 t: float = 0.0, max_abs: float = DEFAULT_MAX_ABS) -> None:
+        x_arr = ck.as_array("x", x, (None, None))
+        n, d = x_arr.shape
+        if d not in (2, 3):
+            raise ValueError(f"x must have shape (n, 2) or (n, 3), got {x_arr.shape}")
+        if n < 1:
+            raise ValueError("x must hold at least one particle")
+        v_arr = np.zeros_like(x_arr) if v is None else ck.as_array("v", v, (n, d))
+        m_arr = ck.as_array("m", m, allow_inf=True)
+        if m_arr.ndim == 0:
+            m_arr = np.full(n, float(m_arr))
+        if m_arr.shape != (n,):
+            raise ValueError(f"m must be a scalar or shape ({n},), got {m_arr.shape}")
+        if (m_arr <= 0).any():
+            raise ValueError(f"m must be > 0 (inf pins a particle), got {m_arr.min()!r}")
+        self.n = n
+        self.dim = d
+        self.state_dim = 2 * n * d
+        self.t = ck.real("t", t)
+        self.max_abs = ck.positive("max_abs", max_abs)
+        self._m = m_arr
+        self._y = np.empty(self.state_dim)
+        self._Y = self._y.reshape(n, 2, d)
+        self._Y[:, 0] = x_arr
+        self._Y[:, 1] = v_arr
+        self._control = np.zeros((n, d))
+        self._forces: list[Force] = []
+        self._planes: list[Plane] = []
+        self._scene: PackedScene | None = None
+        self._args: tuple = ()
+
+    # -- scene -----------------------------------------------------------------------------
+    def add(self, *items: Force | Plane | Iterable[Plane]) -> ParticleSystem:
+        """Add forces and planes (or lists of planes, such as ``sim.box(...)``); returns self."""
+        flat: list[Force | Plane] = []
+        for item in items:
+            if isinstance(item, (Force, Plane)):
+                flat.append(item)
+            elif isinstance(item, Iterable):
+                flat.extend(item)
+            else:
+                raise ValueError(f"add takes Force and Plane objects, got {item!r}")
+        for item in flat:
+            if not isinstance(item, (Force, Plane)):
+                raise ValueError(f"add takes Force and Plane objects, got {item!r}")
+            item.bind(self.x)
+        for item in flat:
+            (self._planes if isinstance(item, Plane) else self._forces).append(item)
+        self._scene = None
+        return self
+
+    @property
+    def forces(self) -> tuple[Force, ...]:
+        return tuple(self._forces)
+
+    @property
+    def planes(self) -> tuple[Plane, ...]:
+        return tuple(self._planes)
+
+    def packed(self) -> PackedScene:
+        """The arrays the kernels read, rebuilt after ``add``."""
+        if self._scene is None:
+            scene = PackedScene.empty(self._m, self.dim)
+            for force in self._forces:
+                force.pack(scene)
+            for plane in self._planes:
+                scene.add_rows("planes", plane.row())
+            self._scene = scene
+            work, fxv = scene.work()
+            self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
+                          scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
+        return self._scene
+
+    # -- state -----------------------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """Positions (m), a read-only ``(n, d)`` view; assign ``ps.x = ...`` to change them."""
+        view = self._Y[:, 0]
+        view.flags.writeable = False
+        return view
+
+    @x.setter
+    def x(self, value: ArrayLike) -> None:
+        self._Y[:, 0] = ck.as_array("x", value, (self.n, self.dim))
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocities (m/s), a read-only ``(n, d)`` view; assign ``ps.v = ...`` to change them."""
+        view = self._Y[:, 1]
+        view.flags.writeable = False
+        return view
+
+    @v.setter
+    def v(self, value: ArrayLike) -> None:
+        self._Y[:, 1] = ck.as_array("v", value, (self.n, self.dim))
+
+    @property
+    def m(self) -> np.ndarray:
+        """Masses (kg), ``(n,)``, ``inf`` for pinned particles (a copy)."""
+        return self._m.copy()
+
+    @property
+    def control(self) -> np.ndarray:
+        """The control force (N) per particle, ``(n, d)``, read-only; see ``set_control``."""
+        view = self._control.view()
+        view.flags.writeable = False
+        return view
+
+    def set_control(self, u: ArrayLike) -> None:
+        """Set the control force (N), shape ``(n, d)``; it acts only with a ``ControlForce``."""
+        u_arr = np.asarray(u, dtype=np.float64)
+        if u_arr.shape != self._control.shape:
+            raise ValueError(f"control must have shape {self._control.shape}, got {u_arr.shape}")
+        if not np.isfinite(u_arr).all():
+            raise ValueError("control must be finite, got NaN or inf")
+        self._control[...] = u_arr
+
+    def get_state(self) -> np.ndarray:
+        """A copy of the state ``[x1, v1, x2, v2, ...]``, length ``state_dim``."""
+        return self._y.copy()
+
+    def set_state(self, y: ArrayLike, t: float | None = None) -> None:
+        """Replace the state (and optionally the time) after checking shape and finiteness."""
+        self._y[...] = ck.as_array("y", y, (self.state_dim,))
+        if t is not None:
+            self.t = ck.real("t", t)
+
+    def deriv(self, y: ArrayLike | None = None, t: float | None = None) -> np.ndarray:
+        """dy/dt = ``[v1, f1/m1, ...]`` at state ``y`` (default: current) and time ``t``.
+
+        Contact forces are those of a particle in contact; friction is the uncapped Coulomb force.
+        """
+        yy = self._y if y is None else ck.as_array("y", y, (self.state_dim,))
+        tt = self.t if t is None else ck.real("t", t)
+        self.packed()
+        dy = np.empty(self.state_dim)
+        shape = (self.n, 2, self.dim)
+        kint.deriv(tt, yy.reshape(shape), dy.reshape(shape), 0.0, *self._args)
+        return dy
+
+    # -- integration -----------------------------------------------------------------------
+    def step(self, dt: float, method: str = "rk4") -> None:
+        """Advance by one step of ``dt`` seconds in place; collisions are applied after it."""
+        self._advance(_check_dt(dt), 1, _method_code(method), method)
+
+    def run(self, duration: float, dt: float, method: str = "rk4") -> None:
+        """Advance by ``duration`` seconds in steps of ``dt`` (the last one shortened so the run
+        ends exactly at ``t + duration``), the whole loop in one compiled call."""
+        dt = _check_dt(dt)
+        duration = ck.real("duration", duration)
+        if duration < 0:
+            raise ValueError(f"duration must be >= 0 (s), got {duration!r}")
+        code = _method_code(method)
+        t_end = self.t + duration
+        nsteps = int(duration / dt * (1.0 + 1e-12))
+        if nsteps:
+            self._advance(dt, nsteps, code, method)
+        rest = t_end - self.t
+        if rest > 1e-9 * dt:
+            self._advance(rest, 1, code, method)
+        self.t = t_end
+
+    def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
+        if self._scene is None:
+            self.packed()
+        status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
+        self.t += done * dt
+        if status:
+            raise DivergenceError(
+                f"the state diverged (non-finite or larger than max_abs={self.max_abs:g}) in the "
+                f"step from t={self.t:.6g} s with method={method!r} and dt={dt:g} s; the system "
+                "is left at the last finite state. Use a smaller dt or a more stable method "
+                "(symplectic_euler or verlet for stiff undamped springs).",
+                t=self.t, method=method, dt=dt)
+
+    def __repr__(self) -> str:
+        names = ", ".join(type(f).__name__ for f in self._forces)
+        return (f"ParticleSystem(n={self.n}, d={self.dim}, t={self.t:g}, forces=[{names}], "
+                f"planes={len(self._planes)})")
