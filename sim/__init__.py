@@ -19,11 +19,12 @@ from .forces import (
     Vortex,
 )
 from .plane import Plane, box
-from .system import METHODS, ParticleSystem
+from .system import ADAPTIVE_METHODS, METHODS, ParticleSystem
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ADAPTIVE_METHODS",
     "METHODS",
     "ControlForce",
     "DampedSprings",

@@ -35,6 +35,7 @@ METHOD_CODES: dict[str, int] = {
     "verlet": M_VERLET,
 }
 METHODS: tuple[str, ...] = tuple(METHOD_CODES)
+ADAPTIVE_METHODS: tuple[str, ...] = ()  # methods whose ``run`` takes rtol/atol and varies dt
 
 DEFAULT_MAX_ABS = 1e12
 

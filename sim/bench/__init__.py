@@ -1,0 +1,1 @@
+"""Reports and benchmarks: ``python -m sim.bench {speed,accuracy,stability} [--quick]``."""
