@@ -16,16 +16,21 @@ from numpy.typing import ArrayLike
 from . import _checks as ck
 from .errors import DivergenceError
 from .forces import Force
+from .kernels import adaptive as kadapt
 from .kernels import integrate as kint
 from .kernels.layout import (
     M_EULER,
+    M_IMPLICIT_EULER,
     M_MIDPOINT,
     M_RK4,
+    M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    STEP_UNDERFLOW,
 )
 from .plane import Plane
 from .scene import PackedScene
+from .stability import BOUND_TEXT, stable_dt_from
 
 METHOD_CODES: dict[str, int] = {
     "euler": M_EULER,
@@ -33,9 +38,11 @@ METHOD_CODES: dict[str, int] = {
     "midpoint": M_MIDPOINT,
     "rk4": M_RK4,
     "verlet": M_VERLET,
+    "implicit_euler": M_IMPLICIT_EULER,
+    "rk45": M_RK45,
 }
 METHODS: tuple[str, ...] = tuple(METHOD_CODES)
-ADAPTIVE_METHODS: tuple[str, ...] = ()  # methods whose ``run`` takes rtol/atol and varies dt
+ADAPTIVE_METHODS: tuple[str, ...] = ("rk45",)  # ``run`` takes rtol/atol and varies the step
 
 DEFAULT_MAX_ABS = 1e12
 
@@ -95,6 +102,8 @@ class ParticleSystem:
         self._planes: list[Plane] = []
         self._scene: PackedScene | None = None
         self._args: tuple = ()
+        self._h_adaptive = 0.0  # rk45's next step, carried between calls
+        self.last_run_stats: dict[str, int] = {}
 
     # -- scene -----------------------------------------------------------------------------
     def add(self, *items: Force | Plane | Iterable[Plane]) -> ParticleSystem:
@@ -206,26 +215,74 @@ class ParticleSystem:
         return dy
 
     # -- integration -----------------------------------------------------------------------
-    def step(self, dt: float, method: str = "rk4") -> None:
-        """Advance by one step of ``dt`` seconds in place; collisions are applied after it."""
-        self._advance(_check_dt(dt), 1, _method_code(method), method)
+    def stable_dt(self, method: str = "rk4") -> float:
+        """Estimated largest stable step (s) of ``method`` for this scene (see ``sim.stability``).
 
-    def run(self, duration: float, dt: float, method: str = "rk4") -> None:
+        ``inf`` when the method has no bound here; 0 when it is unstable at every step (explicit
+        Euler or midpoint on an undamped spring).
+        """
+        _method_code(method)
+        scene = self.packed()
+        return stable_dt_from(scene.pp, scene.sp_ij, scene.sp_par, self.dim, method)
+
+    def step(self, dt: float, method: str = "rk4", *, substeps: int | str = 1,
+             rtol: float = 1e-6, atol: float = 1e-9) -> None:
+        """Advance by ``dt`` seconds in place; collisions are applied after every (sub)step.
+
+        :param substeps: split the step into this many equal steps, or ``"auto"`` for the fewest
+            that keep an explicit method within ``0.9 * stable_dt(method)``.
+        :param rtol: relative tolerance of ``"rk45"`` (which takes as many steps as it needs).
+        :param atol: absolute tolerance of ``"rk45"``.
+        """
+        dt = _check_dt(dt)
+        code = _method_code(method)
+        if code == M_RK45:
+            self._advance_adaptive(self.t + dt, dt, rtol, atol)
+        elif substeps == 1:
+            self._advance(dt, 1, code, method)
+        else:
+            k = self._substeps(dt, method, substeps)
+            self._advance(dt / k, k, code, method)
+
+    def run(self, duration: float, dt: float, method: str = "rk4", *, substeps: int | str = 1,
+            rtol: float = 1e-6, atol: float = 1e-9) -> None:
         """Advance by ``duration`` seconds in steps of ``dt`` (the last one shortened so the run
-        ends exactly at ``t + duration``), the whole loop in one compiled call."""
+        ends exactly at ``t + duration``), the whole loop in one compiled call.
+
+        For ``"rk45"`` ``dt`` is the first and the largest step; ``last_run_stats`` then counts
+        accepted and rejected steps and derivative evaluations. ``substeps`` as in ``step``.
+        """
         dt = _check_dt(dt)
         duration = ck.real("duration", duration)
         if duration < 0:
             raise ValueError(f"duration must be >= 0 (s), got {duration!r}")
         code = _method_code(method)
         t_end = self.t + duration
-        nsteps = int(duration / dt * (1.0 + 1e-12))
+        if code == M_RK45:
+            self._advance_adaptive(t_end, dt, rtol, atol)
+            return
+        k = 1 if substeps == 1 else self._substeps(dt, method, substeps)
+        h = dt / k
+        nsteps = int(duration / h * (1.0 + 1e-12))
         if nsteps:
-            self._advance(dt, nsteps, code, method)
+            self._advance(h, nsteps, code, method)
         rest = t_end - self.t
-        if rest > 1e-9 * dt:
+        if rest > 1e-9 * h:
             self._advance(rest, 1, code, method)
         self.t = t_end
+
+    def _substeps(self, dt: float, method: str, substeps: int | str) -> int:
+        if substeps == "auto":
+            bound = self.stable_dt(method)
+            if bound == 0.0:
+                raise ValueError(f"method {method!r} is unstable on this scene at any dt "
+                                 f"({BOUND_TEXT[method]}); use rk4, verlet, symplectic_euler "
+                                 "or implicit_euler")
+            return max(1, math.ceil(dt / (0.9 * bound)))
+        if isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) \
+                and substeps >= 1:
+            return int(substeps)
+        raise ValueError(f"substeps must be an integer >= 1 or 'auto', got {substeps!r}")
 
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
@@ -233,12 +290,47 @@ class ParticleSystem:
         status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
         self.t += done * dt
         if status:
+            self._diverged(method, dt)
+
+    def _advance_adaptive(self, t_end: float, dt: float, rtol: float, atol: float) -> None:
+        rtol = ck.positive("rtol", rtol)
+        atol = ck.positive("atol", atol)
+        self.packed()
+        stats = np.zeros(3, dtype=np.int64)
+        h = min(dt, self._h_adaptive) if self._h_adaptive else dt
+        status, t, h_next = kadapt.advance_adaptive(self._Y, self.t, t_end, h, dt, rtol, atol,
+                                                    *self._args, self.max_abs, stats)
+        self.t = t
+        self._h_adaptive = h_next
+        self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
+                               "nfev": int(stats[2])}
+        if status == STEP_UNDERFLOW:
             raise DivergenceError(
-                f"the state diverged (non-finite or larger than max_abs={self.max_abs:g}) in the "
-                f"step from t={self.t:.6g} s with method={method!r} and dt={dt:g} s; the system "
-                "is left at the last finite state. Use a smaller dt or a more stable method "
-                "(symplectic_euler or verlet for stiff undamped springs).",
-                t=self.t, method=method, dt=dt)
+                f"rk45's step size fell below round-off ({h_next:.3g} s) at t={t:.6g} s with "
+                f"rtol={rtol:g}, atol={atol:g}: the scene is too stiff for an explicit method "
+                "here. Use method='implicit_euler' or looser tolerances.",
+                t=t, method="rk45", dt=h_next, bound="step size underflow")
+        if status:
+            self._diverged("rk45", h_next)
+
+    def _diverged(self, method: str, dt: float) -> None:
+        bound = ""
+        hint = "Use a smaller dt or a more stable method (implicit_euler for stiff springs)."
+        if method in BOUND_TEXT:
+            est = self.stable_dt(method)
+            bound = BOUND_TEXT[method]
+            if est == 0.0:
+                hint = (f"{method} is unstable on this scene at any dt ({bound}); use rk4, "
+                        "verlet, symplectic_euler or implicit_euler.")
+            elif math.isfinite(est):
+                hint = (f"The estimated stable step of {method} here is {est:.3g} s "
+                        f"({bound}, omega from the stiffest spring/mass pair); use dt below "
+                        f"it, substeps='auto', or method='implicit_euler'.")
+        raise DivergenceError(
+            f"the state diverged (non-finite or larger than max_abs={self.max_abs:g}) in the "
+            f"step from t={self.t:.6g} s with method={method!r} and dt={dt:g} s; the system is "
+            f"left at the last finite state. {hint}",
+            t=self.t, method=method, dt=dt, bound=bound)
 
     def __repr__(self) -> str:
         names = ", ".join(type(f).__name__ for f in self._forces)

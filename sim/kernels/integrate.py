@@ -23,6 +23,7 @@ from .forces import (
     add_vortices,
     copy_xv,
 )
+from .implicit import implicit_euler_step
 from .layout import (
     DIVERGED,
     F_CONTROL,
@@ -30,6 +31,7 @@ from .layout import (
     F_GRAVITY,
     F_MAGNETIC,
     M_EULER,
+    M_IMPLICIT_EULER,
     M_MIDPOINT,
     M_RK4,
     M_SYMPLECTIC_EULER,
@@ -91,7 +93,10 @@ def _axpy(out, Y, h, K):
 
 @njit(cache=True, _nrt=False)
 def step_once(method, t, h, Y, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv):
-    """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``."""
+    """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``.
+
+    Returns 0, or -1 when the implicit solve broke down.
+    """
     n, _, d = Y.shape
     K1 = work[W_K1]
     K2 = work[W_K2]
@@ -143,6 +148,13 @@ def step_once(method, t, h, Y, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, p
             for a in range(d):
                 Y[i, 0, a] = T[i, 0, a]
                 Y[i, 1, a] += 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
+    elif method == M_IMPLICIT_EULER:
+        # the derivative leaves f0 in fxv[0]; its output D is scratch (work[W_K4])
+        deriv(t, Y, work[W_K4], h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+              fxv)
+        if implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, fxv[1, 0]) < 0:
+            return -1
+    return 0
 
 
 @njit(cache=True, _nrt=False)
@@ -176,11 +188,11 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     Y0 = work[W_Y0]
     for k in range(nsteps):
         _copy(Y0, Y)
-        step_once(method, t0 + k * dt, dt, Y, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                  planes, work, fxv)
+        failed = step_once(method, t0 + k * dt, dt, Y, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                           vort, planes, work, fxv)
         if planes.shape[0] > 0:
             collide(pp, Y, Y0, planes)
-        if not _bounded(Y, max_abs):
+        if failed or not _bounded(Y, max_abs):
             _copy(Y, Y0)
             return DIVERGED, k
     return OK, nsteps

@@ -63,7 +63,11 @@ W_K2 = 2
 W_K3 = 3
 W_K4 = 4
 W_TMP = 5
-WORK_ROWS = 6
+W_K5 = 6  # rows 6-9 serve the adaptive Dormand-Prince stages
+W_K6 = 7
+W_K7 = 8
+W_YNEW = 9
+WORK_ROWS = 10
 
 # integrator codes
 M_EULER = 0
@@ -71,7 +75,10 @@ M_SYMPLECTIC_EULER = 1
 M_MIDPOINT = 2
 M_RK4 = 3
 M_VERLET = 4
+M_IMPLICIT_EULER = 5
+M_RK45 = 6  # adaptive: run by advance_adaptive, not step_once
 
 # status codes returned by the advance kernels
 OK = 0
 DIVERGED = 1
+STEP_UNDERFLOW = 2

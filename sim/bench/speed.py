@@ -1,0 +1,148 @@
+"""Speed of the simulator: ``python -m sim.bench speed [--quick]``.
+
+Prints, measured in one run (medians of repeats, after compilation):
+- ns per particle-step of every method on a chain with gravity, drag, springs and a floor, at
+  n = 8, 1,024 and 100,000;
+- the wall time of one ``step`` call on a one-particle scene (Python overhead included);
+- what a scene pays for what it has: gravity only, gravity + floor, the full chain scene;
+- the first-call time (import + build + first step) in a fresh process with a cold and a warm
+  numba cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import sim
+
+
+def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
+                floor: bool = True) -> sim.ParticleSystem:
+    """A chain of ``n`` unit masses 0.1 m apart, 1 m above a floor, under gravity."""
+    x = np.zeros((n, d))
+    x[:, 0] = 0.1 * np.arange(n)
+    x[:, 1] = 1.0
+    ps = sim.ParticleSystem(x, m=1.0)
+    g = np.zeros(d)
+    g[1] = -9.81
+    ps.add(sim.Gravity(g))
+    if drag:
+        ps.add(sim.ViscousDrag(0.1))
+    if springs and n > 1:
+        pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+        ps.add(sim.DampedSprings(pairs, ks=1e3, kd=1.0))
+    if floor:
+        normal = np.zeros(d)
+        normal[1] = 1.0
+        ps.add(sim.Plane(np.zeros(d), normal, restitution=0.5, friction=0.3))
+    return ps
+
+
+def _median_time(fn, repeats: int) -> float:
+    fn()  # warm-up (compilation, caches)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def ns_per_particle_step(ps: sim.ParticleSystem, method: str, steps: int, repeats: int) -> float:
+    y0 = ps.get_state()
+
+    def go() -> None:
+        ps.set_state(y0)
+        ps.run(steps * 1e-4, 1e-4, method)
+
+    return _median_time(go, repeats) / (steps * ps.n) * 1e9
+
+
+def step_call_us(ps: sim.ParticleSystem, method: str, calls: int, repeats: int) -> float:
+    def go() -> None:
+        for _ in range(calls):
+            ps.step(1e-4, method)
+
+    return _median_time(go, repeats) / calls * 1e6
+
+
+_FIRST_CALL = (
+    "import time; t0 = time.perf_counter(); import sim, numpy as np; "
+    "ps = sim.ParticleSystem(np.zeros((2, 2)) + [[0, 1], [1, 1]], m=1.0); "
+    "ps.add(sim.Gravity([0, -9.81]), sim.ViscousDrag(0.1), sim.DampedSprings([(0, 1)], 100.0), "
+    "sim.Plane([0, 0], [0, 1])); ps.step(1e-3, 'rk4'); print(time.perf_counter() - t0)"
+)
+
+
+def first_call_seconds(cache_dir: str | None) -> float:
+    """Import + build + first rk4 step in a fresh interpreter; ``cache_dir`` None: default cache."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, check=True,
+                         capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.bench speed", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
+    args = parser.parse_args(argv)
+    repeats = 3 if args.quick else 7
+    sizes = [8, 1024] if args.quick else [8, 1024, 100_000]
+    methods = [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS]
+
+    print(f"sim {sim.__version__} on {os.cpu_count()} cores; medians of {repeats} repeats\n")
+    print("ns per particle-step, chain scene (gravity, drag, springs, floor), 2-D")
+    print(f"{'method':<18}" + "".join(f"{'n=' + str(n):>12}" for n in sizes))
+    for method in methods:
+        row = []
+        for n in sizes:
+            steps = max(20, min(20_000, 2_000_000 // n))
+            if args.quick:
+                steps = max(10, steps // 10)
+            row.append(ns_per_particle_step(chain_scene(n), method, steps, repeats))
+        print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row))
+
+    print("\nOne step() call, n = 1 (us, Python overhead included)")
+    one = sim.ParticleSystem([[0.0, 1.0]])
+    one.add(sim.Gravity([0.0, -9.81]), sim.Plane([0.0, 0.0], [0.0, 1.0]))
+    for method in ("euler", "rk4"):
+        print(f"  {method:<16}{step_call_us(one, method, 2000, repeats):8.2f}")
+
+    print("\nWhat a scene pays for (rk4, n = 1024, ns per particle-step)")
+    n = 1024
+    steps = 200 if args.quick else 2000
+    full = ns_per_particle_step(chain_scene(n), "rk4", steps, repeats)
+    scenes = {
+        "gravity only": chain_scene(n, springs=False, drag=False, floor=False),
+        "gravity + floor": chain_scene(n, springs=False, drag=False),
+        "gravity + springs": chain_scene(n, drag=False, floor=False),
+    }
+    for name, ps in scenes.items():
+        cost = ns_per_particle_step(ps, "rk4", steps, repeats)
+        print(f"  {name:<22}{cost:8.1f}   {cost / full:5.2f} x full")
+    print(f"  {'full chain scene':<22}{full:8.1f}   1.00 x full")
+    cost3 = ns_per_particle_step(chain_scene(n, 3), "rk4", steps, repeats)
+    print(f"  {'3-D full chain scene':<22}{cost3:8.1f}   {cost3 / full:5.2f} x full")
+
+    print("\nFirst call in a fresh process: import sim + build + first rk4 step (s)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cold = first_call_seconds(tmp)
+        warm = first_call_seconds(tmp)
+    print(f"  cold numba cache  {cold:7.2f}")
+    print(f"  warm numba cache  {warm:7.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

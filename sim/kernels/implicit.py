@@ -1,0 +1,198 @@
+"""Backward Euler after Baraff & Witkin, *Large Steps in Cloth Simulation* (SIGGRAPH 1998).
+
+One Newton step per time step on the linearised system
+
+    (M - h dF/dv - h^2 dF/dx) dv = h (f0 + h dF/dx v0),   v1 = v0 + dv,   x1 = x0 + h v1,
+
+solved matrix-free by conjugate gradients with a Jacobi preconditioner; pinned particles are held
+by filtering their rows out (Baraff & Witkin's filtered CG with S = 0 on pinned particles).
+
+Jacobians used: damped springs (dF/dx and dF/dv) and viscous drag (dF/dv = -k I). A spring's
+dF/dx is -ks [u u^T + max(0, 1 - r/L) (I - u u^T)], the transverse term clamped at 0 when the
+spring is compressed and the damping term's position derivative dropped, so the system matrix
+stays symmetric positive definite; at L = 0 the block is 0. Gravity, control, magnetic, vortex,
+user fields and contact forces enter explicitly through f0.
+"""
+
+import math
+
+from numba import njit
+
+from .layout import PP_DRAG, PP_M, PP_MINV, SP_KD, SP_KS, SP_REST, W_K1, W_K2, W_K3, W_K4, W_TMP
+
+CG_RTOL = 1e-10  # relative residual at which CG stops
+CG_MIN_ITER = 50
+
+
+@njit(cache=True, _nrt=False)
+def _spring_blocks(Y, s, sp_ij, sp_par, d, out_u):
+    """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping."""
+    i = sp_ij[s, 0]
+    j = sp_ij[s, 1]
+    ll = 0.0
+    for a in range(d):
+        dxa = Y[i, 0, a] - Y[j, 0, a]
+        out_u[a] = dxa
+        ll += dxa * dxa
+    ll = math.sqrt(ll)
+    ks = sp_par[s, SP_KS]
+    kd = sp_par[s, SP_KD]
+    if ll == 0.0:
+        for a in range(d):
+            out_u[a] = 0.0
+        return 0.0, 0.0, 0.0
+    for a in range(d):
+        out_u[a] /= ll
+    trans = max(0.0, 1.0 - sp_par[s, SP_REST] / ll)
+    return ks, ks * trans, kd
+
+
+@njit(cache=True, _nrt=False)
+def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
+    """out = A P with A = M - h dF/dv - h^2 dF/dx, rows of pinned particles zeroed."""
+    n, d = P.shape
+    for i in range(n):
+        if pp[i, PP_MINV] == 0.0:
+            for a in range(d):
+                out[i, a] = 0.0
+        else:
+            c = pp[i, PP_M] + h * pp[i, PP_DRAG]
+            for a in range(d):
+                out[i, a] = c * P[i, a]
+    h2 = h * h
+    for s in range(sp_ij.shape[0]):
+        kax, ktr, kd = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+        if kax == 0.0 and kd == 0.0:
+            continue
+        i = sp_ij[s, 0]
+        j = sp_ij[s, 1]
+        # -(h kd + h^2 kax) u u^T - h^2 ktr (I - u u^T), applied to P_i - P_j
+        udp = 0.0
+        for a in range(d):
+            udp += u[a] * (P[i, a] - P[j, a])
+        ca = h * kd + h2 * kax
+        for a in range(d):
+            dpa = P[i, a] - P[j, a]
+            val = ca * udp * u[a] + h2 * ktr * (dpa - udp * u[a])
+            if pp[i, PP_MINV] != 0.0:
+                out[i, a] += val
+            if pp[j, PP_MINV] != 0.0:
+                out[j, a] -= val
+
+
+@njit(cache=True, _nrt=False)
+def _stiffness_times(Y, sp_ij, sp_par, V, out, u):
+    """out += dF/dx V (springs only)."""
+    d = V.shape[1]
+    for s in range(sp_ij.shape[0]):
+        kax, ktr, _ = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+        if kax == 0.0:
+            continue
+        i = sp_ij[s, 0]
+        j = sp_ij[s, 1]
+        udv = 0.0
+        for a in range(d):
+            udv += u[a] * (V[i, a] - V[j, a])
+        for a in range(d):
+            dva = V[i, a] - V[j, a]
+            val = -(kax * udv * u[a] + ktr * (dva - udv * u[a]))
+            out[i, a] += val
+            out[j, a] -= val
+
+
+@njit(cache=True, _nrt=False)
+def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
+    """Jacobi preconditioner: the diagonal of A (1 on pinned rows)."""
+    n, d = diag.shape
+    for i in range(n):
+        c = pp[i, PP_M] + h * pp[i, PP_DRAG] if pp[i, PP_MINV] != 0.0 else 1.0
+        for a in range(d):
+            diag[i, a] = c
+    h2 = h * h
+    for s in range(sp_ij.shape[0]):
+        kax, ktr, kd = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+        for a in range(d):
+            val = (h * kd + h2 * kax) * u[a] * u[a] + h2 * ktr * (1.0 - u[a] * u[a])
+            for e in (sp_ij[s, 0], sp_ij[s, 1]):
+                if pp[e, PP_MINV] != 0.0:
+                    diag[e, a] += val
+
+
+@njit(cache=True, _nrt=False)
+def _dot(A, B):
+    n, d = A.shape
+    s = 0.0
+    for i in range(n):
+        for a in range(d):
+            s += A[i, a] * B[i, a]
+    return s
+
+
+@njit(cache=True, _nrt=False)
+def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
+    """One backward-Euler step, given the force f0 at ``Y`` already in ``fxv[0]``.
+
+    ``u`` is scratch of length d. Returns the number of CG iterations, or -1 if CG broke down.
+    """
+    n, _, d = Y.shape
+    f0 = fxv[0]
+    r = work[W_K1][:, 0, :]
+    p = work[W_K1][:, 1, :]
+    ap = work[W_K2][:, 0, :]
+    z = work[W_K2][:, 1, :]
+    dv = work[W_K3][:, 0, :]
+    b = work[W_K3][:, 1, :]
+    diag = work[W_K4][:, 0, :]
+    v0 = work[W_TMP][:, 1, :]
+    for i in range(n):
+        for a in range(d):
+            v0[i, a] = Y[i, 1, a]
+            b[i, a] = 0.0
+    # b = h (f0 + h dF/dx v0), filtered
+    _stiffness_times(Y, sp_ij, sp_par, v0, b, u)
+    for i in range(n):
+        free = pp[i, PP_MINV] != 0.0
+        for a in range(d):
+            b[i, a] = h * (f0[i, a] + h * b[i, a]) if free else 0.0
+    _diagonal(Y, h, pp, sp_ij, sp_par, diag, u)
+    # CG from dv = explicit guess h f0 / m
+    for i in range(n):
+        for a in range(d):
+            dv[i, a] = b[i, a] / diag[i, a]
+    _apply(Y, h, pp, sp_ij, sp_par, dv, ap, u)
+    for i in range(n):
+        for a in range(d):
+            r[i, a] = b[i, a] - ap[i, a]
+            z[i, a] = r[i, a] / diag[i, a]
+            p[i, a] = z[i, a]
+    bnorm = math.sqrt(_dot(b, b))
+    rz = _dot(r, z)
+    maxiter = max(CG_MIN_ITER, 4 * n * d)
+    it = 0
+    while it < maxiter and math.sqrt(_dot(r, r)) > CG_RTOL * bnorm:
+        _apply(Y, h, pp, sp_ij, sp_par, p, ap, u)
+        pap = _dot(p, ap)
+        if not pap > 0.0:
+            return -1
+        alpha = rz / pap
+        for i in range(n):
+            for a in range(d):
+                dv[i, a] += alpha * p[i, a]
+                r[i, a] -= alpha * ap[i, a]
+                z[i, a] = r[i, a] / diag[i, a]
+        rz_new = _dot(r, z)
+        beta = rz_new / rz
+        rz = rz_new
+        for i in range(n):
+            for a in range(d):
+                p[i, a] = z[i, a] + beta * p[i, a]
+        it += 1
+    for i in range(n):
+        if pp[i, PP_MINV] == 0.0:
+            continue
+        for a in range(d):
+            Y[i, 1, a] += dv[i, a]
+    for i in range(n):
+        for a in range(d):
+            Y[i, 0, a] += h * Y[i, 1, a]
+    return it

@@ -1,0 +1,124 @@
+"""Stable step estimates for the explicit integrators.
+
+Each free particle i gets a modal model of the linearised scene, bounded by Gershgorin's theorem:
+the fastest oscillation omega_i = sqrt(Σ w ks / m_i) + |q B| / m_i (cyclotron) and the damping
+rate gamma_i = (k_drag + Σ w kd) / m_i, summing over the springs at i with w = 2 when the other
+end is free and w = 1 when it is pinned (exact for one spring to an anchor and for the fastest
+mode of a long uniform chain, an upper bound in general). Its eigenvalues are
+lambda = -gamma/2 ± sqrt(gamma^2/4 - omega^2), and a method is stable when h lambda lies in its
+stability region:
+
+- euler, midpoint, rk4: |R(h lambda)| <= 1 with R the method's stability polynomial. On an
+  undamped oscillator (lambda = ±i omega) explicit Euler and midpoint are unstable at every h; RK4
+  needs h omega < 2.83; on pure damping Euler and midpoint need h gamma < 2, RK4 h gamma < 2.79.
+- symplectic_euler and verlet: h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped).
+- implicit_euler and rk45 have no step bound (backward Euler is unconditionally stable on this
+  model; rk45 picks its own steps).
+
+Vortex, user and contact forces are not part of the model.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .kernels.layout import PP_DRAG, PP_MINV, PP_QB, SP_KD, SP_KS
+
+_POLY = {
+    "euler": np.array([1.0, 1.0]),
+    "midpoint": np.array([1.0, 1.0, 1 / 2]),
+    "rk4": np.array([1.0, 1.0, 1 / 2, 1 / 6, 1 / 24]),
+}
+SYMPLECTIC = ("symplectic_euler", "verlet")
+UNBOUNDED = ("implicit_euler", "rk45")
+
+BOUND_TEXT = {
+    "euler": "|1 + h lambda| <= 1 (unstable on undamped springs at any dt)",
+    "midpoint": "|1 + z + z^2/2| <= 1, z = h lambda (unstable on undamped springs at any dt)",
+    "rk4": "|R4(h lambda)| <= 1 (h omega < 2.83 undamped)",
+    "symplectic_euler": "h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped)",
+    "verlet": "h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped)",
+}
+
+
+def modal_rates(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Per free particle: the oscillation bound omega (rad/s) and damping rate gamma (1/s)."""
+    n = pp.shape[0]
+    minv = pp[:, PP_MINV]
+    # Gershgorin row sums of M^-1 K: every spring at i on the diagonal, and once more for each
+    # spring whose other end is free (a pinned end contributes no off-diagonal entry)
+    ks_sum = np.zeros(n)
+    kd_sum = np.zeros(n)
+    for col, other in ((0, 1), (1, 0)):
+        weight = 1.0 + (minv[sp_ij[:, other]] > 0)
+        np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[:, SP_KS])
+        np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[:, SP_KD])
+    qb = pp[:, PP_QB + 2] if d == 2 else pp[:, PP_QB:PP_QB + 3]
+    cyclotron = np.abs(qb) if d == 2 else np.linalg.norm(qb, axis=1)
+    free = minv > 0
+    omega = np.sqrt(ks_sum[free] * minv[free]) + cyclotron[free] * minv[free]
+    gamma = (pp[free, PP_DRAG] + kd_sum[free]) * minv[free]
+    return omega, gamma
+
+
+def _eigenvalues(omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    disc = (gamma / 2) ** 2 - omega ** 2
+    root = np.sqrt(disc.astype(complex))
+    return -gamma / 2 - root  # the root farther from the origin (for overdamped modes)
+
+
+def _poly_dt(coeffs: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """Largest h with |R(h lambda)| <= 1 along each lambda, by scan then bisection."""
+    out = np.full(lam.shape, np.inf)
+    mag = np.abs(lam)
+    active = mag > 0
+    if not active.any():
+        return out
+    lam_a = lam[active]
+    unit = lam_a / np.abs(lam_a)
+
+    def unstable(r: np.ndarray) -> np.ndarray:
+        return np.abs(np.polyval(coeffs[::-1], r * unit)) > 1.0
+
+    lo = np.zeros(lam_a.shape)
+    hi = np.full(lam_a.shape, 1e-6)
+    # grow hi until unstable (every explicit region is bounded) or give up at r = 10
+    for _ in range(60):
+        bad = unstable(hi)
+        if bad.all():
+            break
+        lo = np.where(bad, lo, hi)
+        hi = np.where(bad, hi, np.minimum(hi * 2.0, 10.0))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        bad = unstable(mid)
+        hi = np.where(bad, mid, hi)
+        lo = np.where(bad, lo, mid)
+    out[active] = lo / np.abs(lam_a)
+    return out
+
+
+def stable_dt_from(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int,
+                   method: str) -> float:
+    """The estimated largest stable step (s) of ``method`` for a packed scene (inf: no bound)."""
+    if method in UNBOUNDED:
+        return math.inf
+    omega, gamma = modal_rates(pp, sp_ij, sp_par, d)
+    if omega.size == 0:
+        return math.inf
+    if method in SYMPLECTIC:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = np.where(omega > 0,
+                         (-gamma + np.sqrt(gamma ** 2 + 4 * omega ** 2)) / np.maximum(
+                             omega ** 2, 1e-300),
+                         np.where(gamma > 0, 2.0 / np.maximum(gamma, 1e-300), np.inf))
+        return float(np.min(h))
+    if method not in _POLY:
+        raise ValueError(f"no stability model for method {method!r}")
+    if method in ("euler", "midpoint") and np.any((gamma == 0) & (omega > 0)):
+        return 0.0  # their stability regions miss the imaginary axis: undamped modes grow
+    lam = _eigenvalues(omega, gamma)
+    return float(np.min(_poly_dt(_POLY[method], lam)))
