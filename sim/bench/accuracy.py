@@ -1,0 +1,631 @@
+"""Work-precision report: error against wall time for every integrator, side by side with scipy.
+
+``python -m sim.bench accuracy [--quick] [--out DIR] [--problems 1,2,...]`` runs five problems with
+known answers, sweeps every fixed-step method of ``sim.METHODS`` over dt (6 values per decade,
+from the largest useful step down to the round-off floor or a time cap), every adaptive method of
+``sim.ADAPTIVE_METHODS`` and ``scipy.integrate.solve_ivp`` (RK45, DOP853, Radau, LSODA) over rtol
+1e-3 .. 1e-11 (atol = rtol * the problem's atol scale), and measures the error at the final time
+(problem 4: the largest relative energy error over the whole trajectory) and the median wall time
+(s) of the whole integration after a warm-up run (numba compilation excluded).
+
+It prints per problem the fastest measured point of this project and of scipy at the error targets
+1e-3, 1e-6 and 1e-9, writes ``accuracy.csv`` with every point to ``--out`` and one log-log
+work-precision PNG per problem (``--png-dir``, default the same directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+import sim
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+SCIPY_METHODS: tuple[str, ...] = ("RK45", "DOP853", "Radau", "LSODA")
+TARGETS: tuple[float, ...] = (1e-3, 1e-6, 1e-9)
+CSV_COLUMNS: tuple[str, ...] = (
+    "problem", "method", "kind", "dt_s", "rtol", "atol", "error", "time_median_s", "time_min_s",
+    "repeats", "status",
+)
+
+
+# -- settings ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Settings:
+    """Sweep and timing settings; times in s."""
+
+    per_decade: int = 6          # dt values per decade of the fixed-step sweeps
+    max_decades: float = 8.0     # never sweep dt over more than this many decades
+    floor: float = 1e-11         # stop refining once the error is below this
+    run_cap: float = 1.0         # stop refining once one run takes longer than this (s)
+    rtols: tuple[float, ...] = tuple(10.0 ** (-k / 2) for k in range(6, 23))
+    scipy_cap: float = 3.0       # stop tightening rtol once one scipy run takes longer (s)
+    budget: float = 0.3          # timing budget per point (s): repeats ~ budget / run time
+    min_repeats: int = 3
+    max_repeats: int = 25
+    long_run: float = 1.0        # runs longer than this (s) are timed once after the warm-up
+    ref_log2_dt: int = 17        # problem 5 reference: rk4 at dt = 2**-ref_log2_dt s
+    ref_check_scipy: bool = True  # also compare the problem-5 reference with DOP853 rtol 1e-13
+
+
+FULL = Settings(run_cap=0.5, scipy_cap=2.0, long_run=0.5)
+QUICK = Settings(floor=1e-10, run_cap=0.015, rtols=(1e-3, 1e-5, 1e-7, 1e-9), scipy_cap=0.25,
+                 budget=0.01, min_repeats=3, max_repeats=5, long_run=0.2, ref_log2_dt=15,
+                 ref_check_scipy=False)
+
+
+# -- problems ----------------------------------------------------------------------------------
+@dataclass
+class Problem:
+    """A system with a known answer; ``T`` (s) the duration, ``dt_max`` (s) the sweep's start."""
+
+    key: str
+    title: str
+    T: float
+    build: Callable[[], sim.ParticleSystem]
+    dt_max: float
+    atol_scale: float = 1e-3
+    exact: Callable[[float], np.ndarray] | None = None   # closed-form state at time t
+    energy: bool = False                                   # measure max |E - E0| / E0
+    sample: float = 0.25                                   # energy sampling interval (s)
+    reference: np.ndarray | None = None                    # numerical reference state at T
+    notes: list[str] = field(default_factory=list)
+
+    def answer(self) -> np.ndarray:
+        """The state at ``T``: closed form or the numerical reference."""
+        if self.exact is not None:
+            return self.exact(self.T)
+        if self.reference is None:
+            raise RuntimeError(f"{self.key}: the reference has not been computed")
+        return self.reference
+
+
+def _spring_anchor() -> sim.ParticleSystem:
+    x = np.array([[0.0, 0.0], [1.5, 0.0]])
+    ps = sim.ParticleSystem(x, None, np.array([np.inf, 1.0]))
+    return ps.add(sim.DampedSprings(np.array([[0, 1]]), 100.0, 0.5, 1.0))
+
+
+def _spring_anchor_exact(t: float) -> np.ndarray:
+    """Closed form: u'' = -(ks/m) u - (kd/m) u' for the stretch u = x - 1 (m), u(0) = 0.5."""
+    ks, kd, m, u0 = 100.0, 0.5, 1.0, 0.5
+    gam = kd / (2 * m)
+    wd = math.sqrt(ks / m - gam**2)
+    c, s, e = math.cos(wd * t), math.sin(wd * t), math.exp(-gam * t)
+    b = gam * u0 / wd
+    u = e * (u0 * c + b * s)
+    du = e * (-gam * (u0 * c + b * s) + wd * (-u0 * s + b * c))
+    return np.array([0.0, 0.0, 0.0, 0.0, 1.0 + u, 0.0, du, 0.0])
+
+
+def _gyro() -> sim.ParticleSystem:
+    ps = sim.ParticleSystem(np.array([[1.0, 0.0]]), np.array([[0.0, -1.0]]), 1.0)
+    return ps.add(sim.MagneticField(1.0, 1.0))
+
+
+def _gyro_exact(t: float) -> np.ndarray:
+    """Closed form: the unit circle about the origin, clockwise at 1 rad/s (q B / m = 1)."""
+    return np.array([math.cos(t), -math.sin(t), -math.sin(t), -math.cos(t)])
+
+
+G = np.array([0.0, -9.81])
+V0 = np.array([10.0, 10.0])
+K_DRAG = 0.5
+
+
+def _projectile() -> sim.ParticleSystem:
+    ps = sim.ParticleSystem(np.zeros((1, 2)), V0[None, :], 1.0)
+    return ps.add(sim.Gravity(G), sim.ViscousDrag(K_DRAG))
+
+
+def _projectile_exact(t: float) -> np.ndarray:
+    """Closed form of m v' = m g - k v (m = 1 kg): v = vt + (v0 - vt) e^(-k t / m)."""
+    vt = G / K_DRAG
+    e = math.exp(-K_DRAG * t)
+    x = vt * t + (V0 - vt) * (1.0 - e) / K_DRAG
+    v = vt + (V0 - vt) * e
+    return np.concatenate([x, v])
+
+
+def _chain(n: int, spacing: float, m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x = np.zeros((n, 2))
+    x[:, 0] = np.arange(n) * spacing
+    pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    return x, pairs, np.full(n, m)
+
+
+def _free_chain() -> sim.ParticleSystem:
+    x, pairs, m = _chain(16, 1.0, 1.0)
+    rng = np.random.default_rng(4)
+    ps = sim.ParticleSystem(x + rng.normal(0.0, 0.1, x.shape), rng.normal(0.0, 0.3, x.shape), m)
+    return ps.add(sim.DampedSprings(pairs, 100.0, 0.0, 1.0))
+
+
+def _hanging_chain() -> sim.ParticleSystem:
+    x, pairs, m = _chain(32, 0.05, 0.01)
+    m[0] = np.inf
+    ps = sim.ParticleSystem(x, None, m)
+    return ps.add(sim.Gravity(G), sim.DampedSprings(pairs, 1e4, 1.0), sim.ViscousDrag(0.01))
+
+
+def problems() -> list[Problem]:
+    """The five problems of issue 4 (problem 5's reference is filled in by ``reference5``)."""
+    return [
+        Problem("1", "damped spring to a pinned anchor (ks=100 N/m, kd=0.5 kg/s, m=1 kg, T=10 s)",
+                10.0, _spring_anchor, 0.1, exact=_spring_anchor_exact),
+        Problem("2", "charged particle in a uniform B field, 20 periods (qB/m=1 1/s, T=40π s)",
+                40 * math.pi, _gyro, 1.0, exact=_gyro_exact),
+        Problem("3", "projectile with gravity and linear drag (k=0.5 kg/s, m=1 kg, T=2 s)",
+                2.0, _projectile, 0.2, exact=_projectile_exact),
+        Problem("4", "undamped free 16-particle spring chain (ks=100 N/m, m=1 kg, T=100 s)",
+                100.0, _free_chain, 0.1, energy=True),
+        Problem("5", "32-particle hanging chain, gravity + damping (ks=1e4 N/m, m=0.01 kg, T=1 s)",
+                1.0, _hanging_chain, 2e-3, atol_scale=1e-4),
+    ]
+
+
+# -- errors ------------------------------------------------------------------------------------
+def state_error(y: np.ndarray, ref: np.ndarray) -> float:
+    """Relative 2-norm error ||y - ref|| / ||ref|| of a state [x, v] (SI units)."""
+    return float(np.linalg.norm(y - ref) / np.linalg.norm(ref))
+
+
+def energies(ps: sim.ParticleSystem, Y: np.ndarray) -> np.ndarray:
+    """Total energy (J) of states ``Y`` (k, state_dim): kinetic + spring + gravity, vectorised."""
+    Yr = Y.reshape(Y.shape[0], ps.n, 2, ps.dim)
+    m = ps.m
+    free = np.isfinite(m)
+    x, v = Yr[:, :, 0], Yr[:, :, 1]
+    e = 0.5 * np.einsum("i,kia->k", np.where(free, m, 0.0), v**2)
+    for f in ps.forces:
+        if isinstance(f, sim.DampedSprings):
+            d = np.linalg.norm(x[:, f.pairs[:, 0]] - x[:, f.pairs[:, 1]], axis=2)
+            e += 0.5 * np.sum(f.ks * (d - f.rest) ** 2, axis=1)
+        elif isinstance(f, sim.Gravity):
+            e -= np.einsum("i,kia,a->k", np.where(free, m, 0.0), x, f.g)
+    return e
+
+
+def energy_error(ps: sim.ParticleSystem, Y: np.ndarray, e0: float) -> float:
+    """max |E - E0| / |E0| over the sampled states ``Y``."""
+    return float(np.max(np.abs(energies(ps, Y) - e0)) / abs(e0))
+
+
+# -- timing ------------------------------------------------------------------------------------
+@dataclass
+class Point:
+    """One measured point of a sweep; times in s."""
+
+    problem: str
+    method: str
+    kind: str                 # "sim" (fixed step), "sim-adaptive" or "scipy"
+    dt: float = math.nan
+    rtol: float = math.nan
+    atol: float = math.nan
+    error: float = math.nan
+    time: float = math.nan
+    time_min: float = math.nan
+    repeats: int = 0
+    status: str = "ok"
+
+    @property
+    def label(self) -> str:
+        return f"dt={self.dt:.3g}" if self.kind == "sim" else f"rtol={self.rtol:.0e}"
+
+
+def timed(fn: Callable[[], object], cfg: Settings) -> tuple[float, float, int]:
+    """Median and min wall time (s) of ``fn`` after one warm-up call, and the repeat count."""
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    if first > cfg.long_run:
+        n = 1
+    else:
+        n = int(min(max(cfg.budget / max(first, 1e-7), cfg.min_repeats), cfg.max_repeats))
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), min(times), n
+
+
+# -- this project's methods --------------------------------------------------------------------
+def _run_kwargs(method: str, rtol: float, atol: float) -> dict[str, float]:
+    return {"rtol": rtol, "atol": atol} if method in sim.ADAPTIVE_METHODS else {}
+
+
+def sim_trajectory(prob: Problem, method: str, dt: float, rtol: float = math.nan,
+                   atol: float = math.nan) -> tuple[sim.ParticleSystem, np.ndarray]:
+    """Run ``prob`` in chunks of whole steps about ``prob.sample`` s long; states (k, dim).
+
+    The chunks hold whole steps of ``dt`` (fixed-step methods), so the steps taken are those of
+    one uninterrupted ``ps.run(T, dt)``.
+    """
+    ps = prob.build()
+    kw = _run_kwargs(method, rtol, atol)
+    chunk = prob.sample if kw else max(1, round(prob.sample / dt)) * dt
+    states = [ps.get_state()]
+    while ps.t < prob.T - 1e-12 * prob.T:
+        ps.run(min(chunk, prob.T - ps.t), dt, method, **kw)
+        states.append(ps.get_state())
+    return ps, np.array(states)
+
+
+def measure_sim(prob: Problem, method: str, cfg: Settings, dt: float, rtol: float = math.nan,
+                ) -> Point:
+    """Error and median time of one run of this project's ``method`` on ``prob``."""
+    adaptive = method in sim.ADAPTIVE_METHODS
+    atol = rtol * prob.atol_scale
+    pt = Point(prob.key, method, "sim-adaptive" if adaptive else "sim", dt=dt,
+               rtol=rtol if adaptive else math.nan, atol=atol if adaptive else math.nan)
+    kw = _run_kwargs(method, rtol, atol)
+    ps = prob.build()
+    y0 = ps.get_state()
+
+    def once() -> None:
+        ps.set_state(y0, t=0.0)
+        ps.run(prob.T, dt, method, **kw)
+
+    try:
+        if prob.energy:
+            pse, Y = sim_trajectory(prob, method, dt, rtol, atol)
+            pt.error = energy_error(pse, Y, float(energies(pse, Y[:1])[0]))
+        pt.time, pt.time_min, pt.repeats = timed(once, cfg)
+        if not prob.energy:
+            pt.error = state_error(ps.get_state(), prob.answer())
+    except sim.DivergenceError:
+        pt.status = "diverged"
+    if not math.isfinite(pt.error) and pt.status == "ok":
+        pt.status = "diverged"
+    return pt
+
+
+def dt_values(dt_max: float, cfg: Settings) -> list[float]:
+    """dt_max * 10**(-k / per_decade), k = 0, 1, ... over ``max_decades``."""
+    return [dt_max * 10.0 ** (-k / cfg.per_decade)
+            for k in range(int(cfg.max_decades * cfg.per_decade) + 1)]
+
+
+def sweep_fixed(prob: Problem, method: str, cfg: Settings,
+                dts: Sequence[float] | None = None) -> list[Point]:
+    """dt sweep, from large to small, until the error is below the floor or a run is too slow."""
+    pts = []
+    for dt in dt_values(prob.dt_max, cfg) if dts is None else dts:
+        pt = measure_sim(prob, method, cfg, dt)
+        pts.append(pt)
+        if dts is None and pt.status == "ok" and (pt.error < cfg.floor or pt.time > cfg.run_cap):
+            break
+    return pts
+
+
+def sweep_adaptive(prob: Problem, method: str, cfg: Settings) -> list[Point]:
+    """rtol sweep of an adaptive method of this project (dt = dt_max: the initial/max step)."""
+    pts = []
+    for rtol in cfg.rtols:
+        pt = measure_sim(prob, method, cfg, prob.dt_max, rtol)
+        pts.append(pt)
+        if pt.status == "ok" and pt.time > cfg.run_cap:
+            break
+    return pts
+
+
+# -- scipy -------------------------------------------------------------------------------------
+def scipy_solve(prob: Problem, method: str, rtol: float,
+                atol: float | None = None) -> tuple[sim.ParticleSystem, np.ndarray]:
+    """``solve_ivp`` with ``ps.deriv`` as the right-hand side; states at the output times.
+
+    The output times are the solver's own steps (the last one is at T) or, for an energy
+    problem, the sample times every ``prob.sample`` s (dense output).
+    """
+    from scipy.integrate import solve_ivp
+
+    ps = prob.build()
+    y0 = ps.get_state()
+    t_eval = None
+    if prob.energy:
+        t_eval = np.linspace(0.0, prob.T, round(prob.T / prob.sample) + 1)
+    sol = solve_ivp(lambda t, y: ps.deriv(y, t), (0.0, prob.T), y0, method=method, rtol=rtol,
+                    atol=rtol * prob.atol_scale if atol is None else atol, t_eval=t_eval)
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp {method} rtol={rtol:g}: {sol.message}")
+    return ps, sol.y.T
+
+
+def measure_scipy(prob: Problem, method: str, rtol: float, cfg: Settings) -> Point:
+    """Error and median time of ``solve_ivp(method, rtol)`` on ``prob``."""
+    pt = Point(prob.key, method, "scipy", rtol=rtol, atol=rtol * prob.atol_scale)
+    out: list[tuple[sim.ParticleSystem, np.ndarray]] = []
+    try:
+        pt.time, pt.time_min, pt.repeats = timed(
+            lambda: out.append(scipy_solve(prob, method, rtol)), cfg)
+    except RuntimeError:
+        pt.status = "failed"
+        return pt
+    ps, Y = out[-1]
+    if prob.energy:
+        pt.error = energy_error(ps, Y, float(energies(ps, Y[:1])[0]))
+    else:
+        pt.error = state_error(Y[-1], prob.answer())
+    return pt
+
+
+def sweep_scipy(prob: Problem, method: str, cfg: Settings) -> list[Point]:
+    """rtol sweep, loose to tight, until a run takes longer than ``cfg.scipy_cap``."""
+    pts = []
+    for rtol in cfg.rtols:
+        pt = measure_scipy(prob, method, rtol, cfg)
+        pts.append(pt)
+        if pt.status == "ok" and pt.time > cfg.scipy_cap:
+            break
+    return pts
+
+
+# -- problem 5 reference -----------------------------------------------------------------------
+@dataclass
+class Convergence:
+    """Self-convergence of the problem-5 reference: rk4 at dt = 2**-k s."""
+
+    dts: list[float]
+    diffs: list[float]       # ||y(dt) - y(dt/2)|| / ||y(dt/2)||, one per dt but the last
+    estimate: float          # Richardson estimate of the reference's error: last diff / 15
+    scipy_diff: float = math.nan   # relative difference to DOP853 at rtol 1e-13
+
+
+def reference5(prob: Problem, cfg: Settings) -> Convergence:
+    """Fill ``prob.reference`` with rk4 at dt = 2**-ref_log2_dt s and show it converged."""
+    ks = list(range(10, cfg.ref_log2_dt + 1))   # 2**-10 s is inside rk4's stability limit
+    states = []
+    for k in ks:
+        ps = prob.build()
+        ps.run(prob.T, 2.0**-k, "rk4")
+        states.append(ps.get_state())
+    diffs = [state_error(a, b) for a, b in itertools.pairwise(states)]
+    prob.reference = states[-1]
+    conv = Convergence([2.0**-k for k in ks], diffs, diffs[-1] / 15.0)
+    prob.notes.append(f"reference: rk4 at dt=2^-{cfg.ref_log2_dt} s; successive rk4 differences "
+                      f"fall ~16x per halving, last {diffs[-1]:.1e} -> error ~{conv.estimate:.0e}")
+    if cfg.ref_check_scipy:
+        _, Y = scipy_solve(prob, "DOP853", 1e-13, 1e-16)
+        conv.scipy_diff = state_error(Y[-1], prob.reference)
+        prob.notes.append(f"DOP853 rtol=1e-13 atol=1e-16 differs from it by {conv.scipy_diff:.1e}")
+    return conv
+
+
+# -- tables ------------------------------------------------------------------------------------
+def best(points: Sequence[Point], target: float, kinds: Sequence[str]) -> Point | None:
+    """The fastest ok point of the given kinds whose error is <= target."""
+    ok = [p for p in points if p.kind in kinds and p.status == "ok" and p.error <= target]
+    return min(ok, key=lambda p: p.time) if ok else None
+
+
+def table(prob: Problem, points: Sequence[Point]) -> str:
+    """Markdown table of the best method of each side at the error targets."""
+    rows = [f"Problem {prob.key}: {prob.title}", "",
+            "| error target | best sim method | time (s) | best scipy method | time (s) "
+            "| scipy / sim |", "|---|---|---|---|---|---|"]
+    for target in TARGETS:
+        ours = best(points, target, ("sim", "sim-adaptive"))
+        ref = best(points, target, ("scipy",))
+        o = f"{ours.method} ({ours.label}, err {ours.error:.1e}) | {ours.time:.2e}" if ours \
+            else "none reached it | -"
+        s = f"{ref.method} ({ref.label}, err {ref.error:.1e}) | {ref.time:.2e}" if ref \
+            else "none reached it | -"
+        ratio = f"{ref.time / ours.time:.0f}x" if ours and ref else "-"
+        rows.append(f"| {target:.0e} | {o} | {s} | {ratio} |")
+    rows.extend(f"  ({n})" for n in prob.notes)
+    return "\n".join(rows)
+
+
+def write_csv(points: Sequence[Point], path: Path) -> None:
+    """All points, one a row, columns ``CSV_COLUMNS`` (times in s)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for p in points:
+            w.writerow([p.problem, p.method, p.kind, f"{p.dt:.6g}", f"{p.rtol:.3g}",
+                        f"{p.atol:.3g}", f"{p.error:.6e}", f"{p.time:.6e}", f"{p.time_min:.6e}",
+                        p.repeats, p.status])
+
+
+# -- machine and plots -------------------------------------------------------------------------
+def machine() -> str:
+    """CPU model, cores, load and package versions, one line."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import matplotlib
+    import numba
+    import scipy
+
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    return (f"{cpu}, {os.cpu_count()} cores (shared; load {load}) | Python "
+            f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
+            f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}, "
+            f"sim {sim.__version__}")
+
+
+STYLE = {"euler": "C0", "symplectic_euler": "C1", "midpoint": "C2", "rk4": "C3", "verlet": "C4",
+         "implicit_euler": "C9", "rk45": "k",
+         "RK45": "C5", "DOP853": "C6", "Radau": "C7", "LSODA": "C8"}
+
+
+def energy_series(prob: Problem, methods: Sequence[str], dt: float
+                  ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """|E(t) - E0| / E0 against t (s) for each method at one dt (diverged methods left out)."""
+    out = {}
+    for method in methods:
+        try:
+            ps, Y = sim_trajectory(prob, method, dt, 1e-6, 1e-6 * prob.atol_scale)
+        except sim.DivergenceError:
+            continue
+        e = energies(ps, Y)
+        t = np.minimum(np.arange(len(e)) * max(1, round(prob.sample / dt)) * dt, prob.T)
+        out[method] = (t, np.abs(e - e[0]) / abs(e[0]))
+    return out
+
+
+def plot(prob: Problem, points: Sequence[Point], path: Path, footer: str,
+         extra: Callable[[Axes], None] | None = None) -> None:
+    """Log-log work-precision diagram (error vs median time) with an optional second panel."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2 if extra else 1, figsize=(12 if extra else 7.5, 5), squeeze=False)
+    ax = axes[0, 0]
+    methods = list(dict.fromkeys(p.method for p in points))
+    for i, method in enumerate(methods):
+        pts = [p for p in points if p.method == method and p.status == "ok" and p.error > 0]
+        if not pts:
+            continue
+        kind = pts[0].kind
+        ax.loglog([p.error for p in pts], [p.time for p in pts],
+                  "--s" if kind == "scipy" else "-o", color=STYLE.get(method, f"C{i % 10}"),
+                  ms=3.5 if kind != "scipy" else 4, lw=1.2,
+                  label=f"{method} ({'scipy' if kind == 'scipy' else 'sim'})")
+    for target in TARGETS:
+        ax.axvline(target, color="0.85", lw=0.8, zorder=0)
+    ax.set_xlim(right=10.0)
+    ax.set_xlabel("max relative energy error over the run" if prob.energy
+                  else "relative state error at T")
+    ax.set_ylabel("median wall time of the whole run (s)")
+    ax.set_title(f"Problem {prob.key}: {prob.title}", fontsize=9)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    if extra:
+        extra(axes[0, 1])
+    fig.text(0.01, 0.01, footer, fontsize=6, color="0.3")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _energy_panel(prob: Problem, dt: float) -> Callable[[Axes], None]:
+    shown = [m for m in ("symplectic_euler", "verlet", "rk4") if m in sim.METHODS]
+    series = energy_series(prob, shown, dt)
+
+    def draw(ax: Axes) -> None:
+        for method, (t, err) in series.items():
+            ax.plot(t, err, lw=1.0, color=STYLE.get(method), label=method)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("|E(t) - E0| / E0")
+        ax.set_ylim(bottom=0.0)
+        ax.set_title(f"energy error along the run, dt = {dt:g} s: symplectic bounded, "
+                     "rk4 drifts", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    return draw
+
+
+def _convergence_panel(conv: Convergence) -> Callable[[Axes], None]:
+    def draw(ax: Axes) -> None:
+        dts = np.array(conv.dts[:-1])
+        ax.loglog(dts, conv.diffs, "-o", color="C3", ms=4,
+                  label="||y_rk4(dt) - y_rk4(dt/2)|| / ||y||")
+        ax.loglog(dts, conv.diffs[-1] * (dts / dts[-1]) ** 4, ":", color="0.4",
+                  label="slope 4")
+        if math.isfinite(conv.scipy_diff):
+            ax.axhline(conv.scipy_diff, color="C6", ls="--", lw=1,
+                       label=f"|ref - DOP853(rtol 1e-13)| = {conv.scipy_diff:.1e}")
+        ax.set_xlabel("rk4 dt (s)")
+        ax.set_ylabel("relative difference")
+        ax.set_title(f"reference: rk4 at dt = {conv.dts[-1]:.2e} s, converged "
+                     f"(error ~{conv.estimate:.0e})", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    return draw
+
+
+# -- report ------------------------------------------------------------------------------------
+def run_problem(prob: Problem, cfg: Settings, log: Callable[[str], None] = print) -> list[Point]:
+    """Every sim method and every scipy method on ``prob``."""
+    adaptive = tuple(getattr(sim, "ADAPTIVE_METHODS", ()))
+    points: list[Point] = []
+    for method in sim.METHODS:
+        t0 = time.perf_counter()
+        pts = (sweep_adaptive if method in adaptive else sweep_fixed)(prob, method, cfg)
+        points += pts
+        log(f"  problem {prob.key} {method:17s} {len(pts):3d} points "
+            f"{time.perf_counter() - t0:6.1f} s")
+    for method in SCIPY_METHODS:
+        t0 = time.perf_counter()
+        pts = sweep_scipy(prob, method, cfg)
+        points += pts
+        log(f"  problem {prob.key} scipy {method:11s} {len(pts):3d} points "
+            f"{time.perf_counter() - t0:6.1f} s")
+    return points
+
+
+def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] | None = None,
+           log: Callable[[str], None] = print) -> tuple[list[Problem], list[Point]]:
+    """Run the sweeps, print the tables, write the CSV and (unless png_dir is None) the PNGs."""
+    probs = [p for p in problems() if keys is None or p.key in keys]
+    footer = machine()
+    log(f"machine: {footer}")
+    warm = _spring_anchor()
+    for method in sim.METHODS:   # compile the kernels before anything is timed
+        kw = _run_kwargs(method, 1e-6, 1e-9)
+        warm.run(0.01, 1e-3, method, **kw)
+    points: list[Point] = []
+    tables = []
+    for prob in probs:
+        extra = None
+        if prob.key == "5":
+            extra = _convergence_panel(reference5(prob, cfg))
+        pts = run_problem(prob, cfg, log)
+        points += pts
+        if prob.energy:
+            extra = _energy_panel(prob, 0.02)
+        tables.append(table(prob, pts))
+        if png_dir is not None:
+            mode = "quick" if cfg == QUICK else "full"
+            plot(prob, pts, png_dir / f"problem{prob.key}.png",
+                 f"{footer} | {mode} mode, {time.strftime('%Y-%m-%d')}", extra)
+    write_csv(points, out / "accuracy.csv")
+    log("")
+    log("\n\n".join(tables))
+    log(f"\nCSV: {out / 'accuracy.csv'}" + (f"; PNGs: {png_dir}" if png_dir else ""))
+    return probs, points
+
+
+def main(argv: list[str]) -> int:
+    """``python -m sim.bench accuracy [--quick] [--out DIR] [--png-dir DIR] [--problems 1,2]``."""
+    ap = argparse.ArgumentParser(prog="python -m sim.bench accuracy", description=__doc__.split(
+        "\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short sweeps (under a minute)")
+    ap.add_argument("--out", type=Path, default=Path("results/accuracy"),
+                    help="directory of the CSV (default results/accuracy)")
+    ap.add_argument("--png-dir", type=Path, default=None,
+                    help="directory of the PNGs (default: --out; docs/accuracy for the README)")
+    ap.add_argument("--no-png", action="store_true", help="skip the diagrams")
+    ap.add_argument("--problems", default=None, help="comma-separated problem numbers (1-5)")
+    args = ap.parse_args(argv)
+    keys = None if args.problems is None else [k.strip() for k in args.problems.split(",")]
+    png_dir = None if args.no_png else (args.png_dir or args.out)
+    t0 = time.perf_counter()
+    report(QUICK if args.quick else FULL, args.out, png_dir, keys)
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    return 0
