@@ -125,7 +125,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
         _copy(Y, Yn)
         t = t_end if last else t + hs
         if planes.shape[0] > 0:
-            collide(pp, Y, Y0, planes)
+            collide(pp, Y, Y0, planes, fxv[0])
         if not _bounded(Y, max_abs):
             _copy(Y, Y0)
             return DIVERGED, t - hs, hs

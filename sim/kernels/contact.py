@@ -77,15 +77,19 @@ def add_contact(pp, Y, planes, h, f):
 
 
 @njit(cache=True, _nrt=False)
-def collide(pp, Y, Y0, planes):
-    """Collision response after a step; ``Y0`` is the state at the start of the step.
+def collide(pp, Y, Y0, planes, f):
+    """Collision response after a step; ``Y0`` is the state at the start of the step and ``f``
+    the force (N) of the step's last derivative evaluation.
 
     A free particle within eps of a plane and heading in is moved to the surface and its
     velocity becomes V_T - kr V_N (a rebound slower than the rest speed is set to 0, so bounces
     settle into resting contact). A particle found behind a plane (it tunnelled in one step) is
-    projected back to the surface, and reflected if still heading in. A particle in resting contact
+    projected back to the surface, and reflected if still heading in. Moving a particle up by
+    the depth D against a normal force would create energy, so the incoming normal speed is first
+    reduced to sqrt(V_N^2 + 2 (f . N / m) D): with kr = 1 a bounce then conserves energy. A particle in resting contact
     on a plane with friction whose tangential velocity reversed during the step, or fell below the
-    stick speed (STICK_FRACTION * rest speed), stops sliding: its tangential velocity is set to 0.
+    stick speed (4 STICK_FRACTION * rest speed, above the speed at which ``add_contact`` switches
+    to static friction), stops sliding: its tangential velocity is set to 0.
     """
     n = Y.shape[0]
     d = Y.shape[2]
@@ -101,7 +105,13 @@ def collide(pp, Y, Y0, planes):
             if dist >= eps:
                 continue
             if vn < 0.0:
-                vnew = -kr * vn
+                vin2 = vn * vn
+                if dist < 0.0:
+                    fn = 0.0
+                    for a in range(d):
+                        fn += f[i, a] * planes[p, PL_N + a]
+                    vin2 = max(0.0, vin2 - 2.0 * fn * pp[i, PP_MINV] * dist)
+                vnew = kr * math.sqrt(vin2)
                 if vnew < vrest:
                     vnew = 0.0
                 for a in range(d):
@@ -124,6 +134,6 @@ def collide(pp, Y, Y0, planes):
                 vta = Y[i, 1, a] - vn * na
                 dot += vta * (Y0[i, 1, a] - vn0 * na)
                 vt2 += vta * vta
-            if dot < 0.0 or vt2 < (STICK_FRACTION * vrest) ** 2:
+            if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
                 for a in range(d):
                     Y[i, 1, a] = vn * planes[p, PL_N + a]

@@ -191,7 +191,7 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
         failed = step_once(method, t0 + k * dt, dt, Y, field, pp, g, flags, ctrl, sp_ij, sp_par,
                            vort, planes, work, fxv)
         if planes.shape[0] > 0:
-            collide(pp, Y, Y0, planes)
+            collide(pp, Y, Y0, planes, fxv[0])
         if failed or not _bounded(Y, max_abs):
             _copy(Y, Y0)
             return DIVERGED, k

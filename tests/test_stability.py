@@ -1,0 +1,194 @@
+"""Stiff and extreme cases: implicit Euler, rk45, stable-dt estimates and the stability suite."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import sim
+from sim.bench import stability as suite
+
+EXPLICIT = ("euler", "symplectic_euler", "midpoint", "rk4", "verlet")
+STIFF_CASES = [c for c in suite.cases(quick=False)
+               if c.name.startswith(("stiff spring", "huge dt", "mass ratio"))]
+
+
+def spring(ks: float, kd: float = 0.0, m: float = 1.0) -> sim.ParticleSystem:
+    ps = sim.ParticleSystem([[0.0, 0.0], [1.0, 0.0]], m=[np.inf, m])
+    ps.add(sim.DampedSprings([(0, 1)], ks=ks, kd=kd, rest=0.9))
+    return ps
+
+
+@pytest.mark.parametrize("case", STIFF_CASES, ids=lambda c: c.name)
+def test_implicit_euler_bounded_and_never_gains_energy(case: suite.Case) -> None:
+    ps = case.build()
+    e0 = sim.total_energy(ps)
+    energies = []
+    for _ in range(20):
+        ps.run(case.duration / 20, max(case.dt, 1e-2), "implicit_euler")
+        energies.append(sim.total_energy(ps))
+    assert np.isfinite(ps.get_state()).all()
+    # backward Euler only dissipates: energy is non-increasing (to round-off) at every check
+    scale = 1e-9 * max(1.0, abs(e0))
+    assert energies[0] <= e0 + scale
+    assert np.all(np.diff(energies) <= scale)
+
+
+def test_hanging_stiff_chain_settles_to_static_sag() -> None:
+    ps = suite.hanging_chain()
+    ps.run(20.0, 1e-2, "implicit_euler")
+    sag = suite.chain_static_sag()
+    stretch = sag[0] - sag[-1] - 0.1 * 31  # total spring extension, 4.9 mm
+    err = np.max(np.abs(ps.x[:, 1] - sag))
+    assert err < 0.01 * stretch
+    assert np.abs(ps.v).max() < 1e-6
+
+
+def test_hanging_chain_3d_and_pinned_top_stays() -> None:
+    ps = suite.hanging_chain(n=8, d=3)
+    ps.run(5.0, 1e-2, "implicit_euler")
+    assert np.array_equal(ps.x[0], [0.0, 0.0, 0.0])
+    assert np.all(np.diff(ps.x[:, 1]) < 0)
+
+
+def test_implicit_euler_coincident_particles_finite() -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    ps.add(sim.DampedSprings([(0, 1), (1, 2)], ks=1e6, kd=1.0, rest=[0.5, 0.0]))
+    ps.run(1.0, 1e-2, "implicit_euler")
+    assert np.isfinite(ps.get_state()).all()
+
+
+def test_implicit_euler_first_order_on_damped_spring() -> None:
+    """Backward Euler converges at order 1 to the under-damped closed form."""
+    ks, kd, m, x0 = 100.0, 0.5, 1.0, 0.1
+    w0 = math.sqrt(ks / m)
+    zeta = kd / (2 * math.sqrt(ks * m))
+    wd = w0 * math.sqrt(1 - zeta ** 2)
+    t_end = 1.0
+
+    def exact(t: float) -> float:
+        return x0 * math.exp(-zeta * w0 * t) * (math.cos(wd * t)
+                                                + zeta * w0 / wd * math.sin(wd * t))
+
+    errs = []
+    dts = [2e-3, 1e-3, 5e-4]
+    for dt in dts:
+        ps = spring(ks, kd, m)
+        ps.x = [[0.0, 0.0], [0.9 + x0, 0.0]]
+        ps.run(t_end, dt, "implicit_euler")
+        errs.append(abs(ps.x[1, 0] - 0.9 - exact(t_end)))
+    order = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert order == pytest.approx(1.0, abs=0.15)
+
+
+def _observed_threshold(method: str, ks: float, kd: float) -> float:
+    """Largest dt at which the spring stays bounded over 2,000 steps (log bisection)."""
+    def bounded(dt: float) -> bool:
+        ps = spring(ks, kd)
+        try:
+            ps.run(2000 * dt, dt, method)
+        except sim.DivergenceError:
+            return False
+        return bool(np.abs(ps.x[1, 0] - 0.9) <= 10 * 0.1 + 1e-12)
+
+    lo, hi = 1e-5, 1.0
+    for _ in range(30):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if bounded(mid) else (lo, mid)
+    return lo
+
+
+@pytest.mark.parametrize("method", EXPLICIT)
+@pytest.mark.parametrize("kd", [0.0, 2.0])
+def test_stable_dt_within_factor_two_of_observed(method: str, kd: float) -> None:
+    ks = 100.0
+    est = spring(ks, kd).stable_dt(method)
+    if est == 0.0:
+        # documented as unstable at any dt: energy grows even at a tiny step
+        assert kd == 0.0 and method in ("euler", "midpoint")
+        ps = spring(ks, kd)
+        ps.x = [[0.0, 0.0], [1.0, 0.0]]
+        e0 = sim.total_energy(ps)
+        ps.run(5.0, 1e-3, method)
+        assert sim.total_energy(ps) > e0
+        return
+    observed = _observed_threshold(method, ks, kd)
+    assert 0.5 <= observed / est <= 2.0
+
+
+@pytest.mark.parametrize("method", EXPLICIT)
+def test_explicit_within_bound_is_stable_beyond_raises(method: str) -> None:
+    ps = spring(1e4, kd=5.0)
+    est = ps.stable_dt(method)
+    ps.run(2.0, 0.8 * est, method)
+    assert np.abs(ps.x[1, 0] - 0.9) < 1.0
+    far = spring(1e4, kd=5.0)
+    with pytest.raises(sim.DivergenceError) as info:
+        far.run(50.0, 3.0 * est, method)
+    assert info.value.bound and "stable step" in str(info.value)
+    assert np.isfinite(far.get_state()).all()
+
+
+def test_substeps_auto_keeps_rk4_stable_on_stiff_spring() -> None:
+    ps = spring(1e6)
+    ps.x = [[0.0, 0.0], [0.91, 0.0]]
+    e0 = sim.total_energy(ps)
+    ps.run(1.0, 1e-2, "rk4", substeps="auto")
+    assert ps.t == pytest.approx(1.0)
+    assert sim.total_energy(ps) <= e0 * (1 + 1e-9)
+    with pytest.raises(ValueError, match="unstable on this scene at any dt"):
+        spring(1e6).step(1e-2, "euler", substeps="auto")
+    with pytest.raises(ValueError, match="substeps"):
+        spring(1e6).step(1e-2, "rk4", substeps=0)
+
+
+def test_rk45_meets_tolerance_and_counts_steps() -> None:
+    """Damped spring to a pinned anchor: error shrinks with rtol; stats are consistent."""
+    ks, kd, x0 = 100.0, 0.5, 0.1
+    w0 = 10.0
+    zeta = kd / 20.0
+    wd = w0 * math.sqrt(1 - zeta ** 2)
+    exact = x0 * math.exp(-zeta * w0 * 5.0) * (math.cos(wd * 5.0)
+                                               + zeta * w0 / wd * math.sin(wd * 5.0))
+    errors = []
+    for rtol in (1e-4, 1e-7, 1e-10):
+        ps = spring(ks, kd)
+        ps.x = [[0.0, 0.0], [0.9 + x0, 0.0]]
+        ps.run(5.0, 0.5, "rk45", rtol=rtol, atol=rtol * 1e-3)
+        assert ps.t == 5.0
+        stats = ps.last_run_stats
+        # FSAL: 6 new evaluations per attempted step plus the first one
+        assert stats["nfev"] == 6 * (stats["accepted"] + stats["rejected"]) + 1
+        errors.append(abs(ps.x[1, 0] - 0.9 - exact))
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 1e-9
+
+
+def test_rk45_rejects_steps_when_started_too_large() -> None:
+    ps = spring(1e4)
+    ps.x = [[0.0, 0.0], [1.0, 0.0]]
+    ps.run(0.1, 0.1, "rk45", rtol=1e-8, atol=1e-10)
+    assert ps.last_run_stats["rejected"] >= 1
+
+
+def test_rk45_bad_tolerance() -> None:
+    with pytest.raises(ValueError, match="rtol"):
+        spring(1.0).run(1.0, 0.1, "rk45", rtol=0.0)
+
+
+def test_suite_never_returns_nan_and_implicit_always_stable() -> None:
+    for case in suite.cases(quick=True):
+        for method in sim.METHODS:
+            res = suite.run_case(case, method)
+            assert res["outcome"] != "NaN", (case.name, method)
+        assert suite.run_case(case, "implicit_euler")["outcome"] == "stable", case.name
+
+
+def test_report_writes_csv_and_png(tmp_path) -> None:
+    assert suite.main(["--quick", "--no-bisect", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "stability.csv").read_text().splitlines()
+    assert text[0].startswith("case,method,dt,outcome")
+    assert len(text) == 1 + len(suite.cases(quick=True)) * len(sim.METHODS)
+    assert (tmp_path / "stability.png").stat().st_size > 1000
