@@ -86,10 +86,11 @@ def collide(pp, Y, Y0, planes, f):
     settle into resting contact). A particle found behind a plane (it tunnelled in one step) is
     projected back to the surface, and reflected if still heading in. Moving a particle up by
     the depth D against a normal force would create energy, so the incoming normal speed is first
-    reduced to sqrt(V_N^2 + 2 (f . N / m) D): with kr = 1 a bounce then conserves energy. A particle in resting contact
-    on a plane with friction whose tangential velocity reversed during the step, or fell below the
-    stick speed (4 STICK_FRACTION * rest speed, above the speed at which ``add_contact`` switches
-    to static friction), stops sliding: its tangential velocity is set to 0.
+    reduced to sqrt(V_N^2 + 2 (f . N / m) D): with kr = 1 a bounce then conserves energy.
+    A particle in resting contact on a plane with friction whose tangential velocity reversed
+    during the step, or fell below the stick speed (4 STICK_FRACTION * rest speed, above the
+    speed at which ``add_contact`` switches to static friction), stops sliding: its tangential
+    velocity is set to 0.
     """
     n = Y.shape[0]
     d = Y.shape[2]
