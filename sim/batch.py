@@ -1,0 +1,158 @@
+"""``BatchSystem``: B independent copies of one scene topology, advanced in one compiled call.
+
+The copies share the topology of a template ``ParticleSystem`` (particle count, force flags,
+spring end points, user field) and each has its own state ``Y`` ``(B, n, 2, d)``, time ``t``
+``(B,)``, control ``ctrl`` ``(B, n, d)`` and, for domain randomisation, its own per-particle
+parameters ``pp``, gravity ``g``, spring parameters ``sp_par``, vortices ``vort`` and planes
+``planes`` (leading axis B, then the single-system layout of :mod:`sim.kernels.layout`).
+
+Each copy is stepped by the single-system kernel, so results are bitwise identical to stepping
+each copy alone and do not depend on the thread count. Small batches run serially: numba's
+thread pool costs tens of microseconds to wake on a loaded machine, more than a small batch's
+work; batches of at least ``parallel_threshold`` copies run on the pool.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .kernels import batch as kbatch
+from .system import METHOD_CODES, METHODS, ParticleSystem, _check_dt
+
+#: batch size from which ``BatchSystem.advance`` uses the thread pool (measured on 2 cores: a
+#: copy of an 8-particle chain costs ~2 us per env step, the pool's wake-up ~30-100 us).
+PARALLEL_THRESHOLD = 128
+
+
+class BatchSystem:
+    """``num`` copies of ``template``'s scene, all starting from its state.
+
+    :param template: the system whose scene (forces, planes) and state every copy starts from.
+    :param num: number of copies B >= 1.
+    :param threads: worker threads for large batches (default: numba's thread count).
+    :param parallel_threshold: smallest B that uses the thread pool (``None``: the module default
+        ``PARALLEL_THRESHOLD``; a huge value forces serial stepping).
+    """
+
+    def __init__(self, template: ParticleSystem, num: int, *, threads: int | None = None,
+                 parallel_threshold: int | None = None) -> None:
+        if not (isinstance(num, (int, np.integer)) and num >= 1):
+            raise ValueError(f"num must be an integer >= 1, got {num!r}")
+        num = int(num)
+        scene = template.packed()
+        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template._args
+
+        def rep(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(np.repeat(a[None], num, axis=0))
+
+        self.template = template
+        self.num = num
+        self.n = template.n
+        self.dim = template.dim
+        self.max_abs = template.max_abs
+        self.Y = rep(template._Y)
+        self.t = np.full(num, template.t)
+        self.field = int(field)
+        self.flags = flags.copy()
+        self.sp_ij = sp_ij.copy()
+        self.pp = rep(pp)
+        self.g = rep(g)
+        self.ctrl = np.zeros((num, *ctrl.shape))
+        self.sp_par = rep(sp_par)
+        self.vort = rep(vort)
+        self.planes = rep(planes)
+        self.work = np.zeros((num, *work.shape))
+        self.fxv = np.zeros((num, *fxv.shape))
+        self._keep_alive = scene.keep_alive  # a user field's compiled callback
+        self._owner: ParticleSystem | None = None
+        self.threads = int(threads) if threads is not None else numba.get_num_threads()
+        self.parallel_threshold = (PARALLEL_THRESHOLD if parallel_threshold is None
+                                   else int(parallel_threshold))
+        self._status = np.zeros(num, dtype=np.int64)
+        self._done = np.zeros(num, dtype=np.int64)
+
+    @classmethod
+    def over(cls, ps: ParticleSystem) -> BatchSystem:
+        """A batch of one copy that *shares* ``ps``'s arrays: advancing it advances ``ps``."""
+        self = cls.__new__(cls)
+        ps.packed()
+        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = ps._args
+        self.template = ps
+        self.num = 1
+        self.n = ps.n
+        self.dim = ps.dim
+        self.max_abs = ps.max_abs
+        self.Y = ps._Y[None]
+        self.t = np.array([ps.t])
+        self.field = int(field)
+        self.flags = flags
+        self.sp_ij = sp_ij
+        self.pp = pp[None]
+        self.g = g[None]
+        self.ctrl = ctrl[None]
+        self.sp_par = sp_par[None]
+        self.vort = vort[None]
+        self.planes = planes[None]
+        self.work = work[None]
+        self.fxv = fxv[None]
+        self._keep_alive = ps.packed().keep_alive
+        self._owner = ps
+        self.threads = 1
+        self.parallel_threshold = 2
+        self._status = np.zeros(1, dtype=np.int64)
+        self._done = np.zeros(1, dtype=np.int64)
+        return self
+
+    # -- views -----------------------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """Positions (m), a ``(B, n, d)`` view."""
+        return self.Y[:, :, 0]
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocities (m/s), a ``(B, n, d)`` view."""
+        return self.Y[:, :, 1]
+
+    def reset_copy(self, b: int, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
+        """Set copy ``b``'s positions (m) and velocities (m/s), both ``(n, d)``, and time (s)."""
+        self.Y[b, :, 0] = x
+        self.Y[b, :, 1] = v
+        self.t[b] = t
+        if self._owner is not None:
+            self._owner.t = float(t)
+
+    # -- stepping --------------------------------------------------------------------------
+    def advance(self, dt: float, nsteps: int = 1, method: str = "rk4") -> np.ndarray:
+        """Advance every copy by ``nsteps`` steps of ``dt`` seconds with integrator ``method``.
+
+        Returns a ``(B,)`` bool array, True for copies that diverged; those are left at their
+        last finite state and their time counts only the steps completed.
+        """
+        code = METHOD_CODES.get(method)
+        if code is None:
+            raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
+        return self.advance_code(_check_dt(dt), int(nsteps), code)
+
+    def advance_code(self, dt: float, nsteps: int, code: int) -> np.ndarray:
+        """``advance`` with a checked ``dt`` and an integrator code from ``METHOD_CODES``."""
+        if self._owner is not None:
+            self.t[0] = self._owner.t
+        args = (self.Y, self.t, dt, nsteps, code, self.field, self.pp, self.g, self.flags,
+                self.ctrl, self.sp_ij, self.sp_par, self.vort, self.planes, self.work, self.fxv,
+                self.max_abs, self._status, self._done)
+        if self.num >= self.parallel_threshold and self.threads > 1:
+            kbatch.advance_batch_parallel(*args, min(self.threads, self.num))
+        else:
+            kbatch.advance_batch(*args)
+        self.t += self._done * dt
+        if self._owner is not None:
+            self._owner.t = float(self.t[0])
+        return self._status != 0
+
+    def __repr__(self) -> str:
+        return f"BatchSystem(num={self.num}, n={self.n}, d={self.dim}, of {self.template!r})"
+
+
+__all__ = ["PARALLEL_THRESHOLD", "BatchSystem"]
