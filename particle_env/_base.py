@@ -1,0 +1,320 @@
+"""The shared shell of the particle environments: a task builds a scene and samples starts; this
+base class validates actions, steps the simulator and computes observations and rewards with
+the compiled kernels of :mod:`particle_env._kernels`.
+
+A single env steps a one-copy ``sim.batch.BatchSystem`` that shares its ``ParticleSystem``'s
+arrays, and the native vector env steps a ``BatchSystem`` of N copies with the same kernels, so
+the two agree bitwise.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+import sim
+from sim.batch import BatchSystem
+from sim.kernels.layout import PL_N, PL_P, PP_M, SP_KS
+from sim.system import METHOD_CODES, METHODS
+
+from . import _kernels as kern
+from ._render import GROUND, HEAD, PARTICLE, SPRING, TARGET, Canvas, Window
+
+SCENE_ARRAYS = ("pp", "g", "sp_par", "vort", "planes")
+MAX_ABS = 1e6  # a state entry beyond this (m or m/s) counts as divergence
+
+
+class PhysicsDivergenceWarning(UserWarning):
+    """The simulation diverged; the episode was truncated."""
+
+
+@dataclass
+class Start:
+    """An episode's start: positions ``x`` and velocities ``v`` ``(n, d)`` (m, m/s), the target
+    ``(d,)`` (m) and, for domain randomisation, scene arrays replacing the defaults (``None``:
+    the scene as constructed), in the layout of :mod:`sim.kernels.layout`."""
+
+    x: np.ndarray
+    v: np.ndarray
+    target: np.ndarray
+    pp: np.ndarray | None = None
+    g: np.ndarray | None = None
+    sp_par: np.ndarray | None = None
+    vort: np.ndarray | None = None
+    planes: np.ndarray | None = None
+
+
+def uniform_param(name: str, value: float | tuple[float, float]) -> tuple[float, float]:
+    """A constructor parameter given as a value or a ``(low, high)`` range to sample from."""
+    lo, hi = (value, value) if np.isscalar(value) else tuple(value)  # type: ignore[arg-type]
+    lo, hi = float(lo), float(hi)
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise ValueError(f"{name} must be a finite number or a range (low, high) with low <= "
+                         f"high, got {value!r}")
+    return lo, hi
+
+
+def draw(rng: np.random.Generator, rng_range: tuple[float, float]) -> float:
+    """A sample of ``rng_range``; a degenerate range draws nothing (keeps the stream intact)."""
+    lo, hi = rng_range
+    return lo if lo == hi else float(rng.uniform(lo, hi))
+
+
+def stability_note(method: str, h: float, ks: float, m: float) -> str:
+    """A sentence naming the explicit-integrator stability bound h * omega_max < c for springs of
+    stiffness ``ks`` (N/m) between masses ``m`` (kg), with substep ``h`` (s)."""
+    if ks <= 0.0:
+        return (f"the state exceeded {MAX_ABS:g} with integrator {method!r} and substep "
+                f"h={h:.3g} s; use more substeps or a smaller dt")
+    omega = 2.0 * math.sqrt(ks / m)  # the highest normal mode of a chain of springs
+    bounds = {"symplectic_euler": 2.0, "verlet": 2.0, "rk4": 2.83}
+    c = bounds.get(method)
+    if c is None:
+        bound = ("no bound without damping (undamped springs grow every step)"
+                 if method in ("euler", "midpoint") else "an implicit method's bound")
+    else:
+        bound = f"the bound h*omega_max < {c:g}, i.e. h < {c / omega:.3g} s"
+    return (f"stiffness ks={ks:g} N/m on masses m={m:g} kg gives omega_max = 2 sqrt(ks/m) = "
+            f"{omega:.3g} rad/s, so h*omega_max = {h * omega:.3g} with integrator {method!r} and "
+            f"substep h={h:.3g} s, beyond {bound}; use more substeps, a smaller dt, a softer "
+            "spring or integrator='implicit_euler'")
+
+
+class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Base class; subclasses build the scene in ``__init__``, call ``_setup`` and define
+    ``_sample``. See the concrete environments for the documentation of each task."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"],
+                                          "render_fps": 20}
+    #: the time limit registered with the env (steps); the vector env uses it by default
+    default_max_episode_steps: ClassVar[int] = 200
+    frame_size: ClassVar[tuple[int, int]] = (256, 256)
+
+    system: sim.ParticleSystem
+    _init_kwargs: dict[str, Any]
+
+    # -- construction ----------------------------------------------------------------------
+    def _setup(self, system: sim.ParticleSystem, *, integrator: str, dt: float, substeps: int,
+               act_rows: np.ndarray, act_cols: np.ndarray, act_scale: np.ndarray,
+               pos_idx: np.ndarray, vel_idx: np.ndarray, track: int, pos_bound: float,
+               vel_bound: float, w_dist: float, w_ctrl: float, bonus: float, radius: float,
+               vmax: float, view: tuple[float, float, float, float],
+               render_mode: str | None) -> None:
+        if integrator not in METHOD_CODES:
+            raise ValueError(f"unknown integrator {integrator!r}; choose one of {METHODS}")
+        if not (isinstance(dt, (int, float)) and 0.0 < dt < math.inf):
+            raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+        if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                             f"None, got {render_mode!r}")
+        self.system = system
+        self.integrator = integrator
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.render_mode = render_mode
+        self._code = METHOD_CODES[integrator]
+        self._h = self.dt / self.substeps
+        self._act_rows = np.ascontiguousarray(act_rows, dtype=np.int64)
+        self._act_cols = np.ascontiguousarray(act_cols, dtype=np.int64)
+        self._act_scale = np.ascontiguousarray(act_scale, dtype=np.float64)
+        self._pos_idx = np.ascontiguousarray(pos_idx, dtype=np.int64)
+        self._vel_idx = np.ascontiguousarray(vel_idx, dtype=np.int64)
+        self._track = int(track)
+        d = system.dim
+        n_act = self._act_rows.shape[0]
+        lo = np.concatenate([np.full(d * len(pos_idx), -pos_bound),
+                             np.full(d * len(vel_idx), -vel_bound),
+                             np.full(d, -pos_bound), np.full(d, -2 * pos_bound)])
+        self._obs_lo = lo
+        self._obs_hi = -lo
+        self._par = np.zeros(kern.N_PAR)
+        self._par[kern.P_W_DIST] = w_dist
+        self._par[kern.P_W_CTRL] = w_ctrl
+        self._par[kern.P_BONUS] = bonus
+        self._par[kern.P_RADIUS] = radius
+        self._par[kern.P_VMAX] = vmax
+        self.action_space = spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32)
+        self.observation_space = spaces.Box(lo.astype(np.float32), (-lo).astype(np.float32),
+                                            dtype=np.float32)
+        self.view = view
+        system.packed()
+        self._scene0 = {name: arr.copy() for name, arr in zip(
+            SCENE_ARRAYS, (system._args[1], system._args[2], system._args[6], system._args[7],
+                           system._args[8]), strict=True)}
+        self._batch = BatchSystem.over(system)
+        self._target = np.zeros((1, d))
+        self._act = np.zeros((1, n_act))
+        self._obs = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
+        self._out = np.zeros((1, kern.OUT_COLS))
+        self._canvas: Canvas | None = None
+        self._window: Window | None = None
+        self._has_reset = False
+
+    # -- the task --------------------------------------------------------------------------
+    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
+        """Draw an episode's start from ``rng`` (``self.np_random`` or a vector env's copy)."""
+        raise NotImplementedError
+
+    def _target_option(self, options: dict[str, Any] | None, default: np.ndarray) -> np.ndarray:
+        if options is None or "target" not in options:
+            return default
+        target = np.asarray(options["target"], dtype=np.float64)
+        if target.shape != (self.system.dim,) or not np.isfinite(target).all():
+            raise ValueError(f"options['target'] must be a finite vector of length "
+                             f"{self.system.dim} (m), got {options['target']!r}")
+        return target
+
+    def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray) -> None:
+        """Write ``start`` into copy ``b`` of ``batch`` and row ``b`` of ``target``."""
+        batch.reset_copy(b, start.x, start.v, 0.0)
+        batch.ctrl[b] = 0.0
+        for name in SCENE_ARRAYS:
+            value = getattr(start, name)
+            getattr(batch, name)[b] = self._scene0[name] if value is None else value
+        target[b] = start.target
+
+    def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, obs: np.ndarray,
+                out: np.ndarray) -> None:
+        """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS)`` of the
+        states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m) and clipped actions ``(B, A)``."""
+        kern.observe_reward(Y, target, act, self._pos_idx, self._vel_idx, self._track,
+                         self._obs_lo, self._obs_hi, self._par, obs, out)
+
+    def write_action(self, action: Any, ctrl: np.ndarray, clipped: np.ndarray) -> None:
+        """Check, clip and scale a batch of actions ``(B, A)`` into ``ctrl`` (N); a NaN or
+        infinite action raises ``ValueError`` and changes nothing."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != clipped.shape:
+            a = a.reshape(clipped.shape) if a.size == clipped.size else a
+            if a.shape != clipped.shape:
+                raise ValueError(f"action must have shape {clipped.shape[1:]} per env, got "
+                                 f"{np.shape(action)}")
+        if kern.write_control(a, self._act_rows, self._act_cols, self._act_scale, ctrl, clipped):
+            raise ValueError(f"action must be finite, got {action!r}; the environment state is "
+                             "unchanged")
+
+    def divergence_message(self) -> str:
+        """Why the physics diverged, naming the stability bound (see ``stability_note``)."""
+        sp = self._batch.sp_par[0]
+        ks = float(sp[:, SP_KS].max()) if sp.shape[0] else 0.0
+        m = float(self._batch.pp[0, :, PP_M].min())
+        return ("the physics diverged and the episode was truncated: "
+                + stability_note(self.integrator, self._h, ks, m))
+
+    # -- Gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        start = self._sample(self.np_random, options)
+        self.apply_start(self._batch, 0, start, self._target)
+        self._act[:] = 0.0
+        self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
+        self._has_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return self._obs[0].copy(), {"distance": float(self._out[0, kern.OUT_DISTANCE])}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self.write_action(action, self._batch.ctrl, self._act)
+        diverged = bool(self._batch.advance_code(self._h, self.substeps, self._code)[0])
+        self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
+        reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()
+        if diverged:
+            warnings.warn(self.divergence_message(), PhysicsDivergenceWarning, stacklevel=2)
+        info = {"reward_dist": r_dist, "reward_ctrl": r_ctrl, "reward_success": r_succ,
+                "distance": dist, "is_success": succ > 0.0, "diverged": diverged}
+        if self.render_mode == "human":
+            self.render()
+        return self._obs[0].copy(), reward, succ > 0.0, diverged, info
+
+    @property
+    def target(self) -> np.ndarray:
+        """The current target (m), ``(d,)``."""
+        return self._target[0].copy()
+
+    # -- rendering -------------------------------------------------------------------------
+    def _make_canvas(self) -> Canvas:
+        canvas = Canvas(self.view, self.frame_size)
+        self._draw_background(canvas)
+        return canvas
+
+    def _draw_background(self, canvas: Canvas) -> None:
+        """Static parts of the frame: planes, and fields in subclasses."""
+        up = self.system.dim - 1
+        for row in self._scene0["planes"]:
+            p = np.array([row[PL_P], row[PL_P + up]])
+            nrm = np.array([row[PL_N], row[PL_N + up]])
+            if np.linalg.norm(nrm) > 1e-9:
+                canvas.half_plane(p, nrm, GROUND, canvas.background)
+        canvas.clear()
+
+    def render_copy(self, Y: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """An ``(H, W, 3)`` uint8 frame of one copy's state ``Y`` ``(n, 2, d)`` and target."""
+        if self._canvas is None:
+            self._canvas = self._make_canvas()
+        c = self._canvas
+        c.clear()
+        up = self.system.dim - 1
+        xy = Y[:, 0][:, [0, up]]
+        r_px = max(3.0, 0.03 * c.scale)
+        c.disk(target[[0, up]], self._par[kern.P_RADIUS] * c.scale, TARGET, ring=2.0)
+        c.disk(target[[0, up]], 3.0, TARGET)
+        for i, j in self.system.packed().sp_ij:
+            c.line(xy[i], xy[j], 2.0, SPRING)
+        actuated = set(self._act_rows.tolist())
+        for i in range(xy.shape[0]):
+            c.disk(xy[i], r_px, HEAD if i in actuated else PARTICLE)
+        return c.frame.copy()
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """``rgb_array``: an ``(H, W, 3)`` uint8 frame; ``human``: draw it in a window."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode="
+                            "'rgb_array' or 'human' to gymnasium.make")
+            return None
+        frame = self.render_copy(self._batch.Y[0], self._target[0])
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = Window(self.frame_size, type(self).__name__)
+        self._window.show(frame, self.metadata["render_fps"])
+        return None
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    # -- pickling --------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        b = self._batch
+        return {"kwargs": self._init_kwargs,
+                "arrays": {"Y": b.Y.copy(), "t": b.t.copy(), "ctrl": b.ctrl.copy(),
+                           "target": self._target.copy(), "act": self._act.copy(),
+                           "obs": self._obs.copy(), "out": self._out.copy(),
+                           **{name: getattr(b, name).copy() for name in SCENE_ARRAYS}},
+                "np_random": self._np_random, "np_random_seed": self._np_random_seed,
+                "has_reset": self._has_reset}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        type(self).__init__(self, **state["kwargs"])
+        b = self._batch
+        arrays = state["arrays"]
+        for name in ("Y", "ctrl", *SCENE_ARRAYS):
+            getattr(b, name)[...] = arrays[name]
+        b.reset_copy(0, b.Y[0, :, 0], b.Y[0, :, 1], float(arrays["t"][0]))
+        self._target[...] = arrays["target"]
+        self._act[...] = arrays["act"]
+        self._obs[...] = arrays["obs"]
+        self._out[...] = arrays["out"]
+        self._np_random = state["np_random"]
+        self._np_random_seed = state["np_random_seed"]
+        self._has_reset = state["has_reset"]

@@ -1,0 +1,101 @@
+"""Compiled per-step kernels shared by every task, single env (B = 1) and vector env alike.
+
+Both loop over a leading batch axis B and treat each copy on its own, so a copy's observation and
+reward do not depend on the batch it sits in: a vector env agrees bitwise with single envs.
+
+- ``write_control`` checks and clips the actions ``(B, A)`` in [-1, 1] and scales them into the
+  control forces ``ctrl`` ``(B, n, d)`` (N).
+- ``observe_reward`` builds float32 observations ``(B, O)`` and the reward terms ``(B, OUT_COLS)``.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+# columns of the ``out`` array of ``observe_reward``
+OUT_REWARD = 0  # total reward
+OUT_DIST = 1  # reward_dist = -w_dist * distance
+OUT_CTRL = 2  # reward_ctrl = -w_ctrl * |a|^2
+OUT_SUCCESS = 3  # reward_success = bonus on success, else 0
+OUT_DISTANCE = 4  # distance (m) of the tracked particle to the target
+OUT_IS_SUCCESS = 5  # 1.0 on success, else 0.0
+OUT_COLS = 6
+
+# entries of the ``par`` array of ``observe_reward``
+P_W_DIST = 0  # weight of the distance (1/m)
+P_W_CTRL = 1  # weight of the squared action
+P_BONUS = 2  # success bonus
+P_RADIUS = 3  # success radius (m)
+P_VMAX = 4  # success needs the tracked particle slower than this (m/s)
+N_PAR = 5
+
+
+@njit(cache=True, _nrt=False)
+def write_control(action, rows, cols, scale, ctrl, clipped):
+    """Clip ``action`` ``(B, A)`` to [-1, 1] into ``clipped`` and write
+    ``ctrl[b, rows[j], cols[j]] = scale[j] * clipped[b, j]`` (N).
+
+    Returns the number of copies whose action holds a NaN or infinity; then nothing is written.
+    """
+    B, A = action.shape
+    bad = 0
+    for b in range(B):
+        for j in range(A):
+            if not math.isfinite(action[b, j]):
+                bad += 1
+                break
+    if bad:
+        return bad
+    for b in range(B):
+        for j in range(A):
+            a = min(max(action[b, j], -1.0), 1.0)
+            clipped[b, j] = a
+            ctrl[b, rows[j], cols[j]] = scale[j] * a
+    return 0
+
+
+@njit(cache=True, _nrt=False)
+def observe_reward(Y, target, act, pos_idx, vel_idx, track, lo, hi, par, obs, out):
+    """Observations and rewards of every copy.
+
+    ``obs[b]`` = [x_i for i in pos_idx] + [v_i for i in vel_idx] + target + (target - x_track),
+    each a d-vector (m, m/s), clipped to [lo, hi] and stored as float32. ``out[b]`` holds the
+    reward terms (columns ``OUT_*``): success is distance < radius and speed < vmax.
+    """
+    B, _, _, d = Y.shape
+    for b in range(B):
+        k = 0
+        for i in pos_idx:
+            for a in range(d):
+                obs[b, k] = np.float32(min(max(Y[b, i, 0, a], lo[k]), hi[k]))
+                k += 1
+        for i in vel_idx:
+            for a in range(d):
+                obs[b, k] = np.float32(min(max(Y[b, i, 1, a], lo[k]), hi[k]))
+                k += 1
+        for a in range(d):
+            obs[b, k] = np.float32(min(max(target[b, a], lo[k]), hi[k]))
+            k += 1
+        dist2 = 0.0
+        speed2 = 0.0
+        for a in range(d):
+            delta = target[b, a] - Y[b, track, 0, a]
+            obs[b, k] = np.float32(min(max(delta, lo[k]), hi[k]))
+            k += 1
+            dist2 += delta * delta
+            speed2 += Y[b, track, 1, a] * Y[b, track, 1, a]
+        a2 = 0.0
+        for j in range(act.shape[1]):
+            a2 += act[b, j] * act[b, j]
+        dist = math.sqrt(dist2)
+        success = dist < par[P_RADIUS] and speed2 < par[P_VMAX] * par[P_VMAX]
+        r_dist = -par[P_W_DIST] * dist
+        r_ctrl = -par[P_W_CTRL] * a2
+        r_succ = par[P_BONUS] if success else 0.0
+        out[b, OUT_REWARD] = r_dist + r_ctrl + r_succ
+        out[b, OUT_DIST] = r_dist
+        out[b, OUT_CTRL] = r_ctrl
+        out[b, OUT_SUCCESS] = r_succ
+        out[b, OUT_DISTANCE] = dist
+        out[b, OUT_IS_SUCCESS] = 1.0 if success else 0.0

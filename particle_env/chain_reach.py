@@ -1,0 +1,166 @@
+"""``ChainReach-v0``: drag a chain of damped springs over a floor till its tail reaches a target."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+import sim
+from sim.kernels.layout import PL_KF, PP_M, PP_MINV, SP_KD, SP_KS
+
+from ._base import ParticleEnv, Start, draw, uniform_param
+from .vector import ParticleVectorEnv
+
+
+class ChainReachEnv(ParticleEnv):
+    """
+    ## Description
+    A chain of ``n_particles`` point masses linked by damped springs (Witkin & Baraff's law)
+    lies on a floor with Coulomb friction under gravity, in 2-D (a vertical plane, y up) or 3-D
+    (z up). The agent pushes the head particle (``control="head"``) or every particle
+    (``control="all"``); the task is to bring the tail, the far end, to a target on the floor.
+    Stiff springs need small substeps with explicit integrators; ``integrator="implicit_euler"``
+    stays stable where they diverge.
+
+    ## Action Space
+    ``Box(-1, 1, (d,), float32)`` for ``control="head"``: the force on the head; ``(n * d,)``
+    for ``control="all"``: one force per particle, particle-major. Scaled by ``max_force`` (N).
+
+    ## Observation Space
+    ``Box(float32)`` of shape ``(2 n d + 2 d,)``, clipped to finite bounds:
+
+    | Num              | Observation                   | Min | Max | Unit |
+    |------------------|-------------------------------|-----|-----|------|
+    | 0 .. nd-1        | particle positions            | -10 | 10  | m    |
+    | nd .. 2nd-1      | particle velocities           | -20 | 20  | m/s  |
+    | 2nd .. 2nd+d-1   | target position               | -10 | 10  | m    |
+    | 2nd+d .. 2nd+2d-1| target - tail position        | -20 | 20  | m    |
+
+    ## Rewards
+    ``reward_dist = -distance`` (m, tail to target), ``reward_ctrl = -ctrl_cost * |a|^2`` and
+    ``reward_success = success_bonus`` on success; terms, ``distance`` and ``is_success`` are in
+    ``info``.
+
+    ## Starting State
+    The chain lies straight and at rest on the floor with its head at x ~ U(-0.5, 0.5) m (and
+    y ~ U(-0.5, 0.5) m in 3-D), pointing in a random direction along the floor; the target lies
+    on the floor 0.3-1.0 m from the tail in a random direction. ``reset(options=...)`` accepts
+    ``target`` and scene overrides ``stiffness``, ``damping``, ``friction``, ``mass``.
+
+    ## Episode End
+    Terminated when the tail is within ``target_radius`` of the target. Truncated at the time
+    limit (``max_episode_steps=200``, 10 s) or on divergence (``info["diverged"]``, with a
+    warning naming the stability bound).
+
+    ## Arguments
+    - ``n_particles`` (>= 2): 8. ``spacing`` (m) rest length 0.1. ``dim``: 2 or 3.
+    - ``mass`` (kg per particle), ``stiffness`` (N/m), ``damping`` (kg/s), ``friction``: a value
+      or a ``(low, high)`` range sampled per episode; defaults 0.1, 200, 1.0, 0.5.
+    - ``control``: "head" or "all". ``max_force`` (N) per actuated particle: 5.
+    - ``ctrl_cost`` 0.05, ``success_bonus`` 10, ``target_radius`` (m) 0.1.
+    - ``integrator`` ("symplectic_euler"), ``dt`` (s) per env step 0.05, ``substeps`` 5.
+    - ``render_mode``: None, "rgb_array" or "human" (3-D is drawn from the side, x-z).
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    def __init__(self, *, n_particles: int = 8, spacing: float = 0.1, dim: int = 2,
+                 mass: float | tuple[float, float] = 0.1,
+                 stiffness: float | tuple[float, float] = 200.0,
+                 damping: float | tuple[float, float] = 1.0,
+                 friction: float | tuple[float, float] = 0.5, control: str = "head",
+                 max_force: float = 5.0, ctrl_cost: float = 0.05, success_bonus: float = 10.0,
+                 target_radius: float = 0.1, integrator: str = "symplectic_euler",
+                 dt: float = 0.05, substeps: int = 5, render_mode: str | None = None) -> None:
+        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        if not (isinstance(n_particles, (int, np.integer)) and n_particles >= 2):
+            raise ValueError(f"n_particles must be an integer >= 2, got {n_particles!r}")
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if control not in ("head", "all"):
+            raise ValueError(f"control must be 'head' or 'all', got {control!r}")
+        if not spacing > 0:
+            raise ValueError(f"spacing must be > 0 (m), got {spacing!r}")
+        self.n_particles, self.dim, self.control, self.spacing = (int(n_particles), dim,
+                                                                  control, float(spacing))
+        self.ranges = {"mass": uniform_param("mass", mass),
+                       "stiffness": uniform_param("stiffness", stiffness),
+                       "damping": uniform_param("damping", damping),
+                       "friction": uniform_param("friction", friction)}
+        if self.ranges["mass"][0] <= 0 or min(r[0] for r in self.ranges.values()) < 0:
+            raise ValueError("mass must be > 0 and stiffness, damping, friction >= 0")
+        n, d = self.n_particles, dim
+        x = np.zeros((n, d))
+        x[:, 0] = np.arange(n) * spacing
+        up = np.zeros(d)
+        up[-1] = 1.0
+        g = -9.81 * up
+        pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+        ps = sim.ParticleSystem(x, m=self.ranges["mass"][0], max_abs=1e6)
+        ps.add(sim.Gravity(g), sim.ViscousDrag(0.01),
+               sim.DampedSprings(pairs, self.ranges["stiffness"][0], self.ranges["damping"][0],
+                                 rest=spacing),
+               sim.ControlForce(),
+               sim.Plane(np.zeros(d), up, restitution=0.0, friction=self.ranges["friction"][0]))
+        actuated = np.zeros(1, dtype=np.int64) if control == "head" else np.arange(n)
+        rows = np.repeat(actuated, d)
+        cols = np.tile(np.arange(d), actuated.shape[0])
+        self._setup(ps, integrator=integrator, dt=dt, substeps=substeps, act_rows=rows,
+                    act_cols=cols, act_scale=np.full(rows.shape[0], max_force),
+                    pos_idx=np.arange(n), vel_idx=np.arange(n), track=n - 1, pos_bound=10.0,
+                    vel_bound=20.0, w_dist=1.0, w_ctrl=ctrl_cost, bonus=success_bonus,
+                    radius=target_radius, vmax=1e6, view=(-2.0, 2.0, -0.5, 3.5),
+                    render_mode=render_mode)
+
+    def _direction(self, rng: np.random.Generator) -> np.ndarray:
+        """A random unit vector along the floor."""
+        u = np.zeros(self.dim)
+        if self.dim == 2:
+            u[0] = 1.0 if rng.uniform() < 0.5 else -1.0
+        else:
+            phi = rng.uniform(0.0, 2.0 * np.pi)
+            u[0], u[1] = np.cos(phi), np.sin(phi)
+        return u
+
+    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
+        opts = dict(options or {})
+        unknown = set(opts) - {"target", *self.ranges}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; ChainReach takes "
+                             f"target, {', '.join(self.ranges)}")
+        n, d = self.n_particles, self.dim
+        head = np.zeros(d)
+        head[: d - 1] = rng.uniform(-0.5, 0.5, size=d - 1)
+        u = self._direction(rng)
+        x = head + np.arange(n)[:, None] * self.spacing * u
+        target = x[-1] + rng.uniform(0.3, 1.0) * self._direction(rng)
+        target[-1] = 0.0
+        vals = {}
+        for key, rr in self.ranges.items():
+            value = float(opts[key]) if key in opts else draw(rng, rr)
+            if not (np.isfinite(value) and value >= 0 and (key != "mass" or value > 0)):
+                raise ValueError(f"{key} must be finite and >= 0 (mass > 0), got {value!r}")
+            vals[key] = value
+        start = Start(x=x, v=np.zeros((n, d)), target=self._target_option(options, target))
+        if vals["mass"] != self.ranges["mass"][0]:
+            pp = self._scene0["pp"].copy()
+            pp[:, PP_M], pp[:, PP_MINV] = vals["mass"], 1.0 / vals["mass"]
+            start.pp = pp
+        if (vals["stiffness"], vals["damping"]) != (self.ranges["stiffness"][0],
+                                                    self.ranges["damping"][0]):
+            sp = self._scene0["sp_par"].copy()
+            sp[:, SP_KS], sp[:, SP_KD] = vals["stiffness"], vals["damping"]
+            start.sp_par = sp
+        if vals["friction"] != self.ranges["friction"][0]:
+            planes = self._scene0["planes"].copy()
+            planes[:, PL_KF] = vals["friction"]
+            start.planes = planes
+        return start
+
+
+class ChainReachVectorEnv(ParticleVectorEnv):
+    """``ChainReach-v0`` as a native vector env on ``sim.batch.BatchSystem``."""
+
+    env_class = ChainReachEnv

@@ -1,0 +1,113 @@
+"""``ParticleReach-v0``: steer one particle under gravity and drag to a target and stop there."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+import sim
+from sim.kernels.layout import PP_DRAG, PP_M, PP_MINV
+
+from ._base import ParticleEnv, Start, draw, uniform_param
+from .vector import ParticleVectorEnv
+
+
+class ParticleReachEnv(ParticleEnv):
+    """
+    ## Description
+    One point mass in a vertical 2-D plane, under gravity and linear air drag, above a floor
+    with restitution and friction. The agent applies a bounded thrust force and must bring the
+    particle to a randomly placed target and come to rest there (a hover, since the target is
+    in the air). Thrust is about twice the weight, so hovering takes about half of it.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: the thrust (x, y), scaled by ``max_thrust`` (N) inside the
+    env. Out-of-range actions are clipped; NaN or infinite actions raise ``ValueError``.
+
+    ## Observation Space
+    ``Box(float32)`` of shape ``(8,)``, clipped to finite bounds:
+
+    | Num | Observation                 | Min  | Max | Unit |
+    |-----|-----------------------------|------|-----|------|
+    | 0-1 | particle position x, y      | -10  | 10  | m    |
+    | 2-3 | particle velocity           | -20  | 20  | m/s  |
+    | 4-5 | target position             | -10  | 10  | m    |
+    | 6-7 | target - particle position  | -20  | 20  | m    |
+
+    ## Rewards
+    Per step ``reward_dist + reward_ctrl + reward_success`` with ``reward_dist = -distance`` (m),
+    ``reward_ctrl = -ctrl_cost * |a|^2`` and ``reward_success = success_bonus`` on success. Each
+    term, ``distance`` and ``is_success`` are in ``info``.
+
+    ## Starting State
+    Particle at rest, x ~ U(-1, 1) m, height ~ U(0, 1) m; target x ~ U(-1, 1) m, height
+    ~ U(0.2, 1.5) m, all drawn from ``self.np_random``. ``reset(options={"target": (x, y)})``
+    fixes the target; ``options`` keys ``mass`` and ``drag`` override the scene parameters for the
+    episode (domain randomisation also through constructor ranges).
+
+    ## Episode End
+    Terminated on success: within ``target_radius`` of the target and slower than
+    ``success_speed``. Truncated at the time limit (``max_episode_steps=200``, 10 s) or when the
+    physics diverges (``info["diverged"]``).
+
+    ## Arguments
+    - ``mass`` (kg): a value or a ``(low, high)`` range sampled per episode. Default 1.
+    - ``drag`` (kg/s): linear drag coefficient, value or range. Default 0.5.
+    - ``gravity`` (m/s^2): 9.81. ``restitution`` 0.5, ``friction`` 0.3 of the floor.
+    - ``max_thrust`` (N): 20. ``ctrl_cost`` 0.05, ``success_bonus`` 10.
+    - ``target_radius`` (m) 0.1, ``success_speed`` (m/s) 0.5.
+    - ``integrator`` one of ``sim.METHODS`` ("rk4"), ``dt`` (s) per env step 0.05,
+      ``substeps`` 4 integrator steps per env step.
+    - ``render_mode``: None, "rgb_array" or "human".
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    def __init__(self, *, mass: float | tuple[float, float] = 1.0,
+                 drag: float | tuple[float, float] = 0.5, gravity: float = 9.81,
+                 restitution: float = 0.5, friction: float = 0.3, max_thrust: float = 20.0,
+                 ctrl_cost: float = 0.05, success_bonus: float = 10.0,
+                 target_radius: float = 0.1, success_speed: float = 0.5,
+                 integrator: str = "rk4", dt: float = 0.05, substeps: int = 4,
+                 render_mode: str | None = None) -> None:
+        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        self.mass_range = uniform_param("mass", mass)
+        self.drag_range = uniform_param("drag", drag)
+        if self.mass_range[0] <= 0:
+            raise ValueError(f"mass must be > 0 (kg), got {mass!r}")
+        ps = sim.ParticleSystem(np.zeros((1, 2)), m=self.mass_range[0], max_abs=1e6)
+        ps.add(sim.Gravity((0.0, -gravity)), sim.ViscousDrag(self.drag_range[0]),
+               sim.ControlForce(), sim.Plane((0.0, 0.0), (0.0, 1.0), restitution, friction))
+        self._setup(ps, integrator=integrator, dt=dt, substeps=substeps,
+                    act_rows=np.zeros(2), act_cols=np.arange(2), act_scale=np.full(2, max_thrust),
+                    pos_idx=np.zeros(1), vel_idx=np.zeros(1), track=0, pos_bound=10.0,
+                    vel_bound=20.0, w_dist=1.0, w_ctrl=ctrl_cost, bonus=success_bonus,
+                    radius=target_radius, vmax=success_speed, view=(-1.6, 1.6, -0.2, 3.0),
+                    render_mode=render_mode)
+
+    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
+        opts = dict(options or {})
+        unknown = set(opts) - {"target", "mass", "drag"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; "
+                             "ParticleReach takes target, mass, drag")
+        x = np.array([[rng.uniform(-1.0, 1.0), rng.uniform(0.0, 1.0)]])
+        target = np.array([rng.uniform(-1.0, 1.0), rng.uniform(0.2, 1.5)])
+        m = float(opts.get("mass", draw(rng, self.mass_range)))
+        k = float(opts.get("drag", draw(rng, self.drag_range)))
+        start = Start(x=x, v=np.zeros((1, 2)), target=self._target_option(options, target))
+        if (m, k) != (self.mass_range[0], self.drag_range[0]):
+            if not (m > 0 and k >= 0 and np.isfinite(m) and np.isfinite(k)):
+                raise ValueError(f"mass must be > 0 and drag >= 0, got {m!r}, {k!r}")
+            pp = self._scene0["pp"].copy()
+            pp[:, PP_M], pp[:, PP_MINV], pp[:, PP_DRAG] = m, 1.0 / m, k
+            start.pp = pp
+        return start
+
+
+class ParticleReachVectorEnv(ParticleVectorEnv):
+    """``ParticleReach-v0`` as a native vector env on ``sim.batch.BatchSystem``."""
+
+    env_class = ParticleReachEnv

@@ -1,0 +1,215 @@
+"""A native ``gymnasium.vector.VectorEnv`` over ``sim.batch.BatchSystem``: N copies of one task
+stepped in one compiled call, with per-copy random streams so that it agrees bitwise with N
+single envs seeded ``seed, seed + 1, ...`` (as ``SyncVectorEnv`` seeds them)."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from sim.batch import BatchSystem
+
+from . import _kernels as kern
+from ._base import ParticleEnv, PhysicsDivergenceWarning
+
+
+class ParticleVectorEnv(VectorEnv):
+    """``num_envs`` copies of ``env_class``'s task (subclasses set ``env_class``).
+
+    :param num_envs: number of copies N.
+    :param max_episode_steps: time limit (steps); ``gymnasium.make_vec`` passes the registered
+        one; default ``env_class.default_max_episode_steps``.
+    :param render_mode: None or "rgb_array" (``render`` returns one frame per copy).
+    :param autoreset_mode: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default: a finished copy
+        is reset by the following ``step``, which returns its first observation with reward 0)
+        or ``AutoresetMode.SAME_STEP`` (reset at once; the final observation goes to
+        ``info["final_obs"]`` with mask ``info["_final_obs"]``).
+    :param threads: worker threads for large N; ``parallel_threshold``: smallest N stepped in
+        parallel (see ``sim.batch``).
+    :param env_kwargs: the single env's constructor arguments (scene, reward, integrator).
+    """
+
+    env_class: ClassVar[type[ParticleEnv]]
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20,
+                                          "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
+                 render_mode: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 threads: int | None = None, parallel_threshold: int | None = None,
+                 **env_kwargs: Any) -> None:
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {mode}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self._init_kwargs = {"num_envs": num_envs, "max_episode_steps": max_episode_steps,
+                             "render_mode": render_mode, "autoreset_mode": mode,
+                             "threads": threads, "parallel_threshold": parallel_threshold,
+                             **env_kwargs}
+        self.proto = self.env_class(**env_kwargs)
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = (self.env_class.default_max_episode_steps
+                                  if max_episode_steps is None else int(max_episode_steps))
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.autoreset_mode = mode
+        self.single_action_space = self.proto.action_space
+        self.single_observation_space = self.proto.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.batch = BatchSystem(self.proto.system, self.num_envs, threads=threads,
+                                 parallel_threshold=parallel_threshold)
+        N = self.num_envs
+        self._target = np.zeros((N, self.proto.system.dim))
+        self._act = np.zeros((N, self.single_action_space.shape[0]))
+        self._obs = np.zeros((N, self.single_observation_space.shape[0]), dtype=np.float32)
+        self._out = np.zeros((N, kern.OUT_COLS))
+        self._steps = np.zeros(N, dtype=np.int64)
+        self._prev_done = np.zeros(N, dtype=bool)
+        self._rngs: list[np.random.Generator] | None = None
+        self._options: dict[str, Any] | None = None
+        self._true = np.ones(N, dtype=bool)
+
+    @property
+    def unwrapped_system(self) -> BatchSystem:
+        """The batched simulator (``sim.batch.BatchSystem``) under the env."""
+        return self.batch
+
+    # -- resetting -------------------------------------------------------------------------
+    def _reset_copy(self, b: int) -> None:
+        assert self._rngs is not None
+        start = self.proto._sample(self._rngs[b], self._options)
+        self.proto.apply_start(self.batch, b, start, self._target)
+        self._steps[b] = 0
+        sl = slice(b, b + 1)
+        self._act[sl] = 0.0
+        self.proto.observe(self.batch.Y[sl], self._target[sl], self._act[sl],
+                           self._obs[sl], self._out[sl])
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every copy; copy i's stream is seeded ``seed + i`` (or ``seed[i]``)."""
+        super().reset(seed=seed if isinstance(seed, int) else None)
+        N = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * N
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(N)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != N:
+                raise ValueError(f"seed must be an int or a list of {N} seeds, got {seed!r}")
+        if self._rngs is None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        else:
+            for i, s in enumerate(seeds):
+                if s is not None:
+                    self._rngs[i] = seeding.np_random(s)[0]
+        self._options = options
+        for b in range(N):
+            self._reset_copy(b)
+        self._prev_done[:] = False
+        return self._obs.copy(), {"distance": self._out[:, kern.OUT_DISTANCE].copy(),
+                                  "_distance": self._true.copy()}
+
+    # -- stepping --------------------------------------------------------------------------
+    def _advance(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step every copy; returns (reward, terminated, truncated, diverged), all ``(N,)``."""
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step()")
+        self.proto.write_action(actions, self.batch.ctrl, self._act)
+        diverged = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
+        self.proto.observe(self.batch.Y, self._target, self._act, self._obs, self._out)
+        self._steps += 1
+        reward = self._out[:, kern.OUT_REWARD].copy()
+        terminated = self._out[:, kern.OUT_IS_SUCCESS] > 0.0
+        truncated = (self._steps >= self.max_episode_steps) | diverged
+        return reward, terminated, truncated, diverged
+
+    def _infos(self, diverged: np.ndarray) -> dict[str, Any]:
+        out = self._out
+        infos: dict[str, Any] = {}
+        for key, col in (("reward_dist", kern.OUT_DIST), ("reward_ctrl", kern.OUT_CTRL),
+                         ("reward_success", kern.OUT_SUCCESS), ("distance", kern.OUT_DISTANCE)):
+            infos[key] = out[:, col].copy()
+            infos["_" + key] = self._true.copy()
+        infos["is_success"] = out[:, kern.OUT_IS_SUCCESS] > 0.0
+        infos["_is_success"] = self._true.copy()
+        infos["diverged"] = diverged
+        infos["_diverged"] = self._true.copy()
+        return infos
+
+    def _warn(self, diverged: np.ndarray) -> None:
+        if diverged.any():
+            idx = np.flatnonzero(diverged)
+            warnings.warn(f"copies {idx.tolist()}: " + self.proto.divergence_message(),
+                          PhysicsDivergenceWarning, stacklevel=3)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray, dict[str, Any]]:
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same(actions)
+        reward, terminated, truncated, diverged = self._advance(actions)
+        prev = self._prev_done
+        if prev.any():
+            for b in np.flatnonzero(prev):
+                self._reset_copy(int(b))
+            reward[prev] = 0.0
+            terminated[prev] = False
+            truncated[prev] = False
+            diverged[prev] = False
+            self._out[prev, kern.OUT_IS_SUCCESS] = 0.0
+        self._warn(diverged)
+        infos = self._infos(diverged)
+        self._prev_done = terminated | truncated
+        return self._obs.copy(), reward, terminated, truncated, infos
+
+    def _step_same(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray, dict[str, Any]]:
+        reward, terminated, truncated, diverged = self._advance(actions)
+        self._warn(diverged)
+        infos = self._infos(diverged)
+        done = terminated | truncated
+        if done.any():
+            final = np.empty(self.num_envs, dtype=object)
+            for b in np.flatnonzero(done):
+                final[b] = self._obs[b].copy()
+                self._reset_copy(int(b))
+            infos["final_obs"] = final
+            infos["_final_obs"] = done.copy()
+        return self._obs.copy(), reward, terminated, truncated, infos
+
+    # -- rendering, pickling ---------------------------------------------------------------
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One ``(H, W, 3)`` uint8 frame per copy in "rgb_array" mode."""
+        if self.render_mode is None:
+            return None
+        return tuple(self.proto.render_copy(self.batch.Y[b], self._target[b])
+                     for b in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.proto.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        b = self.batch
+        return {"kwargs": self._init_kwargs, "rngs": self._rngs, "options": self._options,
+                "arrays": {name: getattr(b, name).copy() for name in
+                           ("Y", "t", "ctrl", "pp", "g", "sp_par", "vort", "planes")},
+                "env": {name: getattr(self, name).copy() for name in
+                        ("_target", "_act", "_obs", "_out", "_steps", "_prev_done")}}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        type(self).__init__(self, **state["kwargs"])
+        for name, arr in state["arrays"].items():
+            getattr(self.batch, name)[...] = arr
+        for name, arr in state["env"].items():
+            getattr(self, name)[...] = arr
+        self._rngs = state["rngs"]
+        self._options = state["options"]
+
