@@ -192,3 +192,13 @@ def test_report_writes_csv_and_png(tmp_path) -> None:
     assert text[0].startswith("case,method,dt,outcome")
     assert len(text) == 1 + len(suite.cases(quick=True)) * len(sim.METHODS)
     assert (tmp_path / "stability.png").stat().st_size > 1000
+
+
+def test_rk45_chained_runs_end_exactly() -> None:
+    """Round-off must not leave a sliver of a step (it used to end in a step-size underflow)."""
+    ps = spring(100.0, 1.0)
+    ps.set_state(ps.get_state(), t=4.001)
+    for duration in (1.0, 0.1, 0.3, 2.0 / 3.0, 1e-3, 1.0):
+        t_end = ps.t + duration
+        ps.run(duration, 1e-2, "rk45", rtol=1e-8, atol=1e-10)
+        assert ps.t == t_end

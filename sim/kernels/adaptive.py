@@ -90,7 +90,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
     stats[2] += 1
     rejected_last = False
     while t < t_end:
-        last = t + h >= t_end
+        last = t + h * (1.0 + 1e-9) >= t_end  # no sliver of a step left over by round-off
         hs = t_end - t if last else h
         if hs <= 1e-14 * max(1.0, abs(t)):
             return STEP_UNDERFLOW, t, h

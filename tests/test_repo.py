@@ -1,0 +1,31 @@
+"""The README's commands and example stay true."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def _blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    quick_start = _blocks("bash")[0].strip().splitlines()
+    test_command = quick_start[1].strip()
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert test_command in [line.strip() for line in ci]
+
+
+def test_api_tour_runs_and_is_right() -> None:
+    scope: dict[str, object] = {}
+    exec(compile(_blocks("python")[0], "README.md", "exec"), scope)  # noqa: S102
+    free = scope["free"]
+    ctrl = scope["ctrl"]
+    np.testing.assert_allclose(free.x, [[1.0, 0.0]], atol=1e-9)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(ctrl.x, [[0.5, 0.0]], atol=1e-12)  # type: ignore[attr-defined]
