@@ -24,7 +24,7 @@ def test_ci_runs_the_readme_test_command() -> None:
 
 def test_api_tour_runs_and_is_right() -> None:
     scope: dict[str, object] = {}
-    exec(compile(_blocks("python")[0], "README.md", "exec"), scope)  # noqa: S102
+    exec(compile(_blocks("python")[0], "README.md", "exec"), scope)
     free = scope["free"]
     ctrl = scope["ctrl"]
     np.testing.assert_allclose(free.x, [[1.0, 0.0]], atol=1e-9)  # type: ignore[attr-defined]
