@@ -1,0 +1,87 @@
+"""Shared helpers for the simulator tests: random scenes with every force type and contacts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sim
+
+# the explicit fixed-step integrators and the global order of accuracy each must show
+EXPLICIT_ORDERS: dict[str, int] = {
+    "euler": 1,
+    "symplectic_euler": 1,
+    "midpoint": 2,
+    "rk4": 4,
+    "verlet": 2,
+}
+
+DIMS = (2, 3)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20240611)
+
+
+def random_unit(rng: np.random.Generator, d: int) -> np.ndarray:
+    """A random unit vector of length d."""
+    u = rng.normal(size=d)
+    return u / np.linalg.norm(u)
+
+
+def random_scene(rng: np.random.Generator, d: int, n: int = 7, *, planes: bool = True,
+                 pinned: bool = True) -> sim.ParticleSystem:
+    """A scene with every built-in force type (no user field), some pinned particles, and
+    particles placed in resting contact with random planes (some sliding, some at rest)."""
+    x = rng.uniform(-1.5, 1.5, size=(n, d))
+    v = rng.normal(size=(n, d))
+    m = rng.uniform(0.5, 3.0, size=n)
+    if pinned:
+        m[0] = np.inf
+        v[0] = 0.0
+    ps = sim.ParticleSystem(x, v, m)
+    pairs = np.array([(i, (i + 1) % n) for i in range(n)] + [(0, n // 2), (1, n - 1)])
+    ns = len(pairs)
+    ps.add(
+        sim.Gravity(rng.normal(scale=5.0, size=d)),
+        sim.ViscousDrag(rng.uniform(0.0, 1.0, size=n)),
+        sim.ViscousDrag(0.2),  # two drag forces sum
+        sim.DampedSprings(pairs, rng.uniform(1.0, 100.0, ns), rng.uniform(0.0, 2.0, ns),
+                          rng.uniform(0.2, 2.0, ns)),
+        sim.DampedSprings([[2, 3]], ks=7.0, kd=0.3),  # rest=None: rest length taken at add
+        sim.MagneticField(rng.normal() if d == 2 else rng.normal(size=3), rng.normal(size=n)),
+        sim.Vortex(rng.normal(size=d), rng.normal(), rng.uniform(0.0, 3.0),
+                   axis=(0.0, 0.0, -1.0) if d == 2 else random_unit(rng, 3),
+                   core=rng.uniform(0.05, 0.5)),
+        sim.ControlForce(),
+    )
+    if d == 3:
+        ps.add(sim.Tornado(rng.normal(size=3), rng.normal(), rng.normal(), rng.uniform(0, 2),
+                           axis=random_unit(rng, 3), core=rng.uniform(0.05, 0.5)))
+    u = rng.normal(scale=3.0, size=(n, d))
+    if planes:
+        xs = ps.x.copy()
+        vs = ps.v.copy()
+        for k in range(2):
+            normal = random_unit(rng, d)
+            point = rng.normal(size=d)
+            plane = sim.Plane(point, normal, restitution=0.5, friction=rng.uniform(0.1, 1.0),
+                              eps=1e-3, rest_speed=0.1)
+            ps.add(plane)
+            # put particles 1+3k and 2+3k on this plane: one sliding, one at rest, both pushed
+            # into it by a control force that beats the other forces
+            for i, sliding in ((1 + 3 * k, True), (2 + 3 * k, False)):
+                u[i] -= 1000.0 * normal
+                xs[i] -= ((xs[i] - point) @ normal - rng.uniform(-5e-4, 5e-4)) * normal
+                vt = vs[i] - (vs[i] @ normal) * normal
+                vs[i] = (vt if sliding else 0.0 * vt) + rng.uniform(-0.05, 0.05) * normal
+        ps.x = xs
+        ps.v = vs
+    ps.set_control(u)
+    return ps
+
+
+def assert_finite_state(ps: sim.ParticleSystem) -> None:
+    state = ps.get_state()
+    assert np.isfinite(state).all(), f"non-finite state {state}"
