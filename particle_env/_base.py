@@ -19,13 +19,14 @@ import numpy as np
 from gymnasium import spaces
 
 import sim
-from sim.batch import BatchSystem
+from sim.batch import FIXED_STEP_METHODS, BatchSystem
 from sim.kernels.layout import PL_N, PL_P, PP_M, SP_KS
-from sim.system import METHOD_CODES, METHODS
+from sim.system import METHOD_CODES
 
 from . import _kernels as kern
 from ._render import GROUND, HEAD, PARTICLE, SPRING, TARGET, Canvas, Window
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 SCENE_ARRAYS = ("pp", "g", "sp_par", "vort", "planes")
 MAX_ABS = 1e6  # a state entry beyond this (m or m/s) counts as divergence
 
@@ -94,7 +95,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                                           "render_fps": 20}
     #: the time limit registered with the env (steps); the vector env uses it by default
     default_max_episode_steps: ClassVar[int] = 200
-    frame_size: ClassVar[tuple[int, int]] = (256, 256)
+    frame_size: tuple[int, int] = (256, 256)  # (W, H) pixels
 
     system: sim.ParticleSystem
     _init_kwargs: dict[str, Any]
@@ -106,8 +107,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                vel_bound: float, w_dist: float, w_ctrl: float, bonus: float, radius: float,
                vmax: float, view: tuple[float, float, float, float],
                render_mode: str | None) -> None:
-        if integrator not in METHOD_CODES:
-            raise ValueError(f"unknown integrator {integrator!r}; choose one of {METHODS}")
+        if integrator not in FIXED_STEP_METHODS:
+            raise ValueError(f"unknown integrator {integrator!r}; choose a fixed-step method of "
+                             f"{FIXED_STEP_METHODS}")
         if not (isinstance(dt, (int, float)) and 0.0 < dt < math.inf):
             raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
         if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
@@ -154,6 +156,12 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._act = np.zeros((1, n_act))
         self._obs = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
         self._out = np.zeros((1, kern.OUT_COLS))
+        self._obs_args = (self._batch.Y, self._target, self._act, self._pos_idx, self._vel_idx,
+                          self._track, self._obs_lo, self._obs_hi, self._par, self._obs,
+                          self._out)
+        self._act_args = (self._act_rows, self._act_cols, self._act_scale, self._batch.ctrl,
+                          self._act)
+        self._act_shape = (n_act,)
         self._canvas: Canvas | None = None
         self._window: Window | None = None
         self._has_reset = False
@@ -223,9 +231,16 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs[0].copy(), {"distance": float(self._out[0, kern.OUT_DISTANCE])}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self.write_action(action, self._batch.ctrl, self._act)
-        diverged = bool(self._batch.advance_code(self._h, self.substeps, self._code)[0])
-        self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
+        if (type(action) is np.ndarray and action.shape == self._act_shape
+                and action.dtype in _FLOATS):
+            # fast path: the kernel reads float32 or float64 actions as they are
+            if kern.write_control(action[None], *self._act_args):
+                raise ValueError(f"action must be finite, got {action!r}; the environment "
+                                 "state is unchanged")
+        else:
+            self.write_action(action, self._batch.ctrl, self._act)
+        diverged = self._batch.advance_code(self._h, self.substeps, self._code) > 0
+        kern.observe_reward(*self._obs_args)
         reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()
         if diverged:
             warnings.warn(self.divergence_message(), PhysicsDivergenceWarning, stacklevel=2)
@@ -264,7 +279,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         c.clear()
         up = self.system.dim - 1
         xy = Y[:, 0][:, [0, up]]
-        r_px = max(3.0, 0.03 * c.scale)
+        r_px = max(3.0, 0.04 * c.scale)
         c.disk(target[[0, up]], self._par[kern.P_RADIUS] * c.scale, TARGET, ring=2.0)
         c.disk(target[[0, up]], 3.0, TARGET)
         for i, j in self.system.packed().sp_ij:

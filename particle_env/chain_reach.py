@@ -59,12 +59,15 @@ class ChainReachEnv(ParticleEnv):
       or a ``(low, high)`` range sampled per episode; defaults 0.1, 200, 1.0, 0.5.
     - ``control``: "head" or "all". ``max_force`` (N) per actuated particle: 5.
     - ``ctrl_cost`` 0.05, ``success_bonus`` 10, ``target_radius`` (m) 0.1.
-    - ``integrator`` ("symplectic_euler"), ``dt`` (s) per env step 0.05, ``substeps`` 5.
+    - ``integrator`` ("symplectic_euler"), ``dt`` (s) per env step 0.05, ``substeps`` 4
+      (h = 12.5 ms: h * omega_max = 1.1 at the default stiffness, below the bound 2).
     - ``render_mode``: None, "rgb_array" or "human" (3-D is drawn from the side, x-z).
 
     ## Version History
     - v0: initial version.
     """
+
+    frame_size = (512, 160)
 
     def __init__(self, *, n_particles: int = 8, spacing: float = 0.1, dim: int = 2,
                  mass: float | tuple[float, float] = 0.1,
@@ -73,7 +76,7 @@ class ChainReachEnv(ParticleEnv):
                  friction: float | tuple[float, float] = 0.5, control: str = "head",
                  max_force: float = 5.0, ctrl_cost: float = 0.05, success_bonus: float = 10.0,
                  target_radius: float = 0.1, integrator: str = "symplectic_euler",
-                 dt: float = 0.05, substeps: int = 5, render_mode: str | None = None) -> None:
+                 dt: float = 0.05, substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         if not (isinstance(n_particles, (int, np.integer)) and n_particles >= 2):
             raise ValueError(f"n_particles must be an integer >= 2, got {n_particles!r}")
@@ -111,7 +114,7 @@ class ChainReachEnv(ParticleEnv):
                     act_cols=cols, act_scale=np.full(rows.shape[0], max_force),
                     pos_idx=np.arange(n), vel_idx=np.arange(n), track=n - 1, pos_bound=10.0,
                     vel_bound=20.0, w_dist=1.0, w_ctrl=ctrl_cost, bonus=success_bonus,
-                    radius=target_radius, vmax=1e6, view=(-2.0, 2.0, -0.5, 3.5),
+                    radius=target_radius, vmax=1e6, view=(-2.0, 2.0, -0.25, 1.0),
                     render_mode=render_mode)
 
     def _direction(self, rng: np.random.Generator) -> np.ndarray:

@@ -124,7 +124,8 @@ class ParticleVectorEnv(VectorEnv):
         if self._rngs is None:
             raise RuntimeError("call reset() before step()")
         self.proto.write_action(actions, self.batch.ctrl, self._act)
-        diverged = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
+        bad = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
+        diverged = self.batch._status != 0 if bad else np.zeros(self.num_envs, dtype=bool)
         self.proto.observe(self.batch.Y, self._target, self._act, self._obs, self._out)
         self._steps += 1
         reward = self._out[:, kern.OUT_REWARD].copy()

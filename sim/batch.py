@@ -18,11 +18,14 @@ import numba
 import numpy as np
 
 from .kernels import batch as kbatch
-from .system import METHOD_CODES, METHODS, ParticleSystem, _check_dt
+from .system import ADAPTIVE_METHODS, METHOD_CODES, METHODS, ParticleSystem, _check_dt
 
 #: batch size from which ``BatchSystem.advance`` uses the thread pool (measured on 2 cores: a
 #: copy of an 8-particle chain costs ~2 us per env step, the pool's wake-up ~30-100 us).
 PARALLEL_THRESHOLD = 128
+
+#: the integrators a batch (and an environment) can use: ``sim.METHODS`` minus the adaptive ones
+FIXED_STEP_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in ADAPTIVE_METHODS)
 
 
 class BatchSystem:
@@ -33,6 +36,9 @@ class BatchSystem:
     :param threads: worker threads for large batches (default: numba's thread count).
     :param parallel_threshold: smallest B that uses the thread pool (``None``: the module default
         ``PARALLEL_THRESHOLD``; a huge value forces serial stepping).
+
+    The per-copy arrays (``Y``, ``t``, ``ctrl``, ``pp``, ``g``, ``sp_par``, ``vort``, ``planes``)
+    are meant to be written in place (``batch.pp[b] = ...``), never reassigned.
     """
 
     def __init__(self, template: ParticleSystem, num: int, *, threads: int | None = None,
@@ -71,6 +77,7 @@ class BatchSystem:
                                    else int(parallel_threshold))
         self._status = np.zeros(num, dtype=np.int64)
         self._done = np.zeros(num, dtype=np.int64)
+        self._bind()
 
     @classmethod
     def over(cls, ps: ParticleSystem) -> BatchSystem:
@@ -102,7 +109,14 @@ class BatchSystem:
         self.parallel_threshold = 2
         self._status = np.zeros(1, dtype=np.int64)
         self._done = np.zeros(1, dtype=np.int64)
+        self._bind()
         return self
+
+    def _bind(self) -> None:
+        # the kernels' array arguments, fixed: the arrays are changed in place, never replaced
+        self._arrays = (self.pp, self.g, self.flags, self.ctrl, self.sp_ij, self.sp_par,
+                        self.vort, self.planes, self.work, self.fxv, self.max_abs, self._status,
+                        self._done)
 
     # -- views -----------------------------------------------------------------------------
     @property
@@ -131,28 +145,39 @@ class BatchSystem:
         last finite state and their time counts only the steps completed.
         """
         code = METHOD_CODES.get(method)
-        if code is None:
-            raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
-        return self.advance_code(_check_dt(dt), int(nsteps), code)
-
-    def advance_code(self, dt: float, nsteps: int, code: int) -> np.ndarray:
-        """``advance`` with a checked ``dt`` and an integrator code from ``METHOD_CODES``."""
-        if self._owner is not None:
-            self.t[0] = self._owner.t
-        args = (self.Y, self.t, dt, nsteps, code, self.field, self.pp, self.g, self.flags,
-                self.ctrl, self.sp_ij, self.sp_par, self.vort, self.planes, self.work, self.fxv,
-                self.max_abs, self._status, self._done)
-        if self.num >= self.parallel_threshold and self.threads > 1:
-            kbatch.advance_batch_parallel(*args, min(self.threads, self.num))
-        else:
-            kbatch.advance_batch(*args)
-        self.t += self._done * dt
-        if self._owner is not None:
-            self._owner.t = float(self.t[0])
+        if code is None or method in ADAPTIVE_METHODS:
+            raise ValueError(f"unknown or adaptive method {method!r}; batches take the "
+                             f"fixed-step methods {FIXED_STEP_METHODS}")
+        self.advance_code(_check_dt(dt), int(nsteps), code)
         return self._status != 0
+
+    def advance_code(self, dt: float, nsteps: int, code: int) -> int:
+        """``advance`` with a checked ``dt`` and an integrator code from ``METHOD_CODES``;
+        returns the number of copies that diverged (per-copy codes in ``status``)."""
+        owner = self._owner
+        if owner is not None:
+            self.t[0] = owner.t
+        head = (self.Y, self.t, dt, nsteps, code, self.field)
+        if self.num >= self.parallel_threshold and self.threads > 1:
+            bad = kbatch.advance_batch_parallel(*head, *self._arrays, min(self.threads, self.num))
+        else:
+            bad = kbatch.advance_batch(*head, *self._arrays)
+        if owner is not None:
+            owner.t = float(self.t[0])
+        return bad
+
+    @property
+    def status(self) -> np.ndarray:
+        """Each copy's status after the last advance (0: OK, 1: diverged), ``(B,)`` int64."""
+        return self._status.copy()
+
+    @property
+    def steps_done(self) -> np.ndarray:
+        """Steps each copy completed in the last advance, ``(B,)`` int64."""
+        return self._done.copy()
 
     def __repr__(self) -> str:
         return f"BatchSystem(num={self.num}, n={self.n}, d={self.dim}, of {self.template!r})"
 
 
-__all__ = ["PARALLEL_THRESHOLD", "BatchSystem"]
+__all__ = ["FIXED_STEP_METHODS", "PARALLEL_THRESHOLD", "BatchSystem"]

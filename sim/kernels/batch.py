@@ -9,8 +9,10 @@ user field address) is shared. Each copy is advanced by the single-system kernel
 :func:`sim.kernels.integrate.advance` on its own slices, so a copy's result is bitwise identical
 to stepping it alone, whatever the batch size, the copy's position in it or the thread count.
 
-``status`` and ``done`` ``(B,)`` int64 receive each copy's status (``OK``/``DIVERGED``) and
-number of steps completed.
+``t0`` is advanced in place by the steps each copy completed (``t += done * dt``, as
+``ParticleSystem`` does); ``status`` and ``done`` ``(B,)`` int64 receive each copy's status
+(``OK``/``DIVERGED``) and number of steps completed. Both kernels return the number of copies
+that diverged.
 """
 
 from numba import njit, prange
@@ -27,6 +29,17 @@ def advance_batch(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, s
                        sp_ij, sp_par[b], vort[b], planes[b], work[b], fxv[b], max_abs)
         status[b] = s
         done[b] = k
+        t0[b] += k * dt
+    return _count(status)
+
+
+@njit(cache=True, _nrt=False)
+def _count(status):
+    bad = 0
+    for b in range(status.shape[0]):
+        if status[b] != 0:
+            bad += 1
+    return bad
 
 
 @njit(cache=True, parallel=True, _nrt=False)
@@ -43,6 +56,8 @@ def advance_batch_parallel(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl,
                            sp_ij, sp_par[b], vort[b], planes[b], work[b], fxv[b], max_abs)
             status[b] = s
             done[b] = k
+            t0[b] += k * dt
+    return _count(status)
 
 
 __all__ = ["advance_batch", "advance_batch_parallel"]

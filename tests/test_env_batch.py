@@ -1,0 +1,119 @@
+"""``sim.batch.BatchSystem``: copies stepped together equal copies stepped alone, bit for bit."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+import sim
+from sim.batch import FIXED_STEP_METHODS, BatchSystem
+from sim.kernels.layout import PP_DRAG, SP_KS
+
+
+def chain(n: int = 6, ks: float = 200.0) -> sim.ParticleSystem:
+    x = np.stack([np.arange(n) * 0.1, np.zeros(n)], axis=1)
+    ps = sim.ParticleSystem(x, m=0.1)
+    pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    ps.add(sim.Gravity((0.0, -9.81)), sim.ViscousDrag(0.05),
+           sim.DampedSprings(pairs, ks, 0.5), sim.ControlForce(),
+           sim.Plane((0.0, 0.0), (0.0, 1.0), 0.3, 0.5))
+    return ps
+
+
+def randomised(B: int, seed: int = 0, **kw: int) -> BatchSystem:
+    rng = np.random.default_rng(seed)
+    bs = BatchSystem(chain(), B, **kw)
+    bs.Y[:, :, 1] = rng.normal(size=bs.Y[:, :, 1].shape)
+    bs.ctrl[:] = rng.normal(size=bs.ctrl.shape)
+    bs.pp[:, :, PP_DRAG] = rng.uniform(0.0, 0.2, size=(B, 1))
+    bs.sp_par[:, :, SP_KS] = rng.uniform(50.0, 400.0, size=(B, 1))
+    return bs
+
+
+@pytest.mark.parametrize("method", FIXED_STEP_METHODS)
+def test_batch_equals_single_systems(method: str) -> None:
+    bs = randomised(5)
+    singles = []
+    for b in range(5):
+        ps = chain()
+        ps.set_state(bs.Y[b].ravel())
+        ps.set_control(bs.ctrl[b])
+        ps.packed().pp[...] = bs.pp[b]
+        ps.packed().sp_par[...] = bs.sp_par[b]
+        singles.append(ps)
+    for _ in range(3):
+        assert not bs.advance(0.002, 5, method).any()
+        for ps in singles:
+            ps.run(0.01, 0.002, method)
+    for b, ps in enumerate(singles):
+        assert np.array_equal(bs.Y[b], ps._Y), (method, b)
+        assert bs.t[b] == ps.t
+
+
+def test_parallel_serial_and_thread_count_agree() -> None:
+    runs = []
+    for kw in ({"parallel_threshold": 10**9}, {"parallel_threshold": 1, "threads": 2},
+               {"parallel_threshold": 1, "threads": 7}):
+        bs = randomised(37, **kw)
+        for _ in range(4):
+            bs.advance(0.002, 5, "rk4")
+        runs.append(bs.Y.copy())
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        bs = randomised(37, parallel_threshold=1, threads=3)
+        for _ in range(4):
+            bs.advance(0.002, 5, "rk4")
+        runs.append(bs.Y.copy())
+    finally:
+        numba.set_num_threads(old)
+    for other in runs[1:]:
+        assert np.array_equal(runs[0], other)
+
+
+def test_copy_position_does_not_matter() -> None:
+    bs = randomised(8)
+    flipped = randomised(8)
+    for name in ("Y", "ctrl", "pp", "sp_par"):
+        getattr(flipped, name)[...] = getattr(bs, name)[::-1]
+    bs.advance(0.002, 10, "verlet")
+    flipped.advance(0.002, 10, "verlet")
+    assert np.array_equal(bs.Y, flipped.Y[::-1])
+
+
+def test_per_copy_divergence_status() -> None:
+    bs = BatchSystem(chain(), 3)
+    bs.Y[:, :, 1] = 0.1
+    bs.sp_par[1, :, SP_KS] = 1e9  # far beyond symplectic Euler's bound at this dt
+    before = bs.Y[1].copy()
+    status = bs.advance(0.01, 50, "symplectic_euler")
+    assert status.tolist() == [False, True, False]
+    assert np.isfinite(bs.Y).all()
+    assert bs.steps_done[1] < 50 and bs.steps_done[0] == 50
+    assert bs.t[1] == pytest.approx(0.01 * bs.steps_done[1])
+    assert not np.array_equal(before, bs.Y[1]) or bs.steps_done[1] == 0
+
+
+def test_over_shares_the_system() -> None:
+    ps = chain()
+    ps.set_control(np.ones((6, 2)))
+    ref = chain()
+    ref.set_control(np.ones((6, 2)))
+    bs = BatchSystem.over(ps)
+    bs.advance(0.002, 7, "rk4")
+    ref.run(0.014, 0.002, "rk4")
+    assert np.array_equal(ps._Y, ref._Y)
+    assert ps.t == bs.t[0] == pytest.approx(0.014)
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="num"):
+        BatchSystem(chain(), 0)
+    with pytest.raises(ValueError, match="unknown or adaptive"):
+        BatchSystem(chain(), 2).advance(0.01, 1, "leapfrog")
+    for method in sim.ADAPTIVE_METHODS:
+        with pytest.raises(ValueError, match="unknown or adaptive"):
+            BatchSystem(chain(), 2).advance(0.01, 1, method)
+    with pytest.raises(ValueError, match="dt"):
+        BatchSystem(chain(), 2).advance(-1.0)
