@@ -60,12 +60,13 @@ class Settings:
     long_run: float = 1.0        # runs longer than this (s) are timed once after the warm-up
     ref_log2_dt: int = 17        # problem 5 reference: rk4 at dt = 2**-ref_log2_dt s
     ref_check_scipy: bool = True  # also compare the problem-5 reference with DOP853 rtol 1e-13
+    reuse_warmup: bool = False   # time long runs by the warm-up run itself (repeats = 0)
 
 
 FULL = Settings(run_cap=0.5, scipy_cap=2.0, long_run=0.5)
 QUICK = Settings(floor=1e-10, run_cap=0.015, rtols=(1e-3, 1e-5, 1e-7, 1e-9), scipy_cap=0.25,
-                 budget=0.01, min_repeats=3, max_repeats=5, long_run=0.2, ref_log2_dt=15,
-                 ref_check_scipy=False)
+                 budget=0.01, min_repeats=3, max_repeats=5, long_run=0.1, ref_log2_dt=15,
+                 ref_check_scipy=False, reuse_warmup=True)
 
 
 # -- problems ----------------------------------------------------------------------------------
@@ -228,10 +229,16 @@ class Point:
 
 
 def timed(fn: Callable[[], object], cfg: Settings) -> tuple[float, float, int]:
-    """Median and min wall time (s) of ``fn`` after one warm-up call, and the repeat count."""
+    """Median and min wall time (s) of ``fn`` after one warm-up call, and the repeat count.
+
+    The numba kernels are compiled before any timing (``report``), so the warm-up only fills
+    caches; with ``cfg.reuse_warmup`` a run longer than ``cfg.long_run`` is timed once by it.
+    """
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
+    if first > cfg.long_run and cfg.reuse_warmup:
+        return first, first, 0
     if first > cfg.long_run:
         n = 1
     else:
@@ -445,7 +452,7 @@ def write_csv(points: Sequence[Point], path: Path) -> None:
 
 # -- machine and plots -------------------------------------------------------------------------
 def machine() -> str:
-    """CPU model, cores, load and package versions, one line."""
+    """CPU model, cores and load average on one line, package versions on a second."""
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -459,7 +466,7 @@ def machine() -> str:
     import scipy
 
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
-    return (f"{cpu}, {os.cpu_count()} cores (shared; load {load}) | Python "
+    return (f"{cpu}, {os.cpu_count()} cores (shared machine; load average now {load})\nPython "
             f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
             f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}, "
             f"sim {sim.__version__}")
@@ -517,7 +524,7 @@ def plot(prob: Problem, points: Sequence[Point], path: Path, footer: str,
     if extra:
         extra(axes[0, 1])
     fig.text(0.01, 0.01, footer, fontsize=6, color="0.3")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -583,8 +590,7 @@ def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] |
            log: Callable[[str], None] = print) -> tuple[list[Problem], list[Point]]:
     """Run the sweeps, print the tables, write the CSV and (unless png_dir is None) the PNGs."""
     probs = [p for p in problems() if keys is None or p.key in keys]
-    footer = machine()
-    log(f"machine: {footer}")
+    log(f"machine: {machine()}")
     warm = _spring_anchor()
     for method in sim.METHODS:   # compile the kernels before anything is timed
         kw = _run_kwargs(method, 1e-6, 1e-9)
@@ -603,11 +609,12 @@ def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] |
         if png_dir is not None:
             mode = "quick" if cfg == QUICK else "full"
             plot(prob, pts, png_dir / f"problem{prob.key}.png",
-                 f"{footer} | {mode} mode, {time.strftime('%Y-%m-%d')}", extra)
+                 f"{machine()} | {mode} mode, {time.strftime('%Y-%m-%d')}", extra)
     write_csv(points, out / "accuracy.csv")
     log("")
     log("\n\n".join(tables))
-    log(f"\nCSV: {out / 'accuracy.csv'}" + (f"; PNGs: {png_dir}" if png_dir else ""))
+    log(f"\nmachine at the end: {machine().splitlines()[0]}")
+    log(f"CSV: {out / 'accuracy.csv'}" + (f"; PNGs: {png_dir}" if png_dir else ""))
     return probs, points
 
 
