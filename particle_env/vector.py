@@ -134,17 +134,15 @@ class ParticleVectorEnv(VectorEnv):
         return reward, terminated, truncated, diverged
 
     def _infos(self, diverged: np.ndarray) -> dict[str, Any]:
+        """Gymnasium vector infos: an ``(N,)`` array per key with its all-True ``_key`` mask."""
         out = self._out
-        infos: dict[str, Any] = {}
-        for key, col in (("reward_dist", kern.OUT_DIST), ("reward_ctrl", kern.OUT_CTRL),
-                         ("reward_success", kern.OUT_SUCCESS), ("distance", kern.OUT_DISTANCE)):
-            infos[key] = out[:, col].copy()
-            infos["_" + key] = self._true.copy()
-        infos["is_success"] = out[:, kern.OUT_IS_SUCCESS] > 0.0
-        infos["_is_success"] = self._true.copy()
-        infos["diverged"] = diverged
-        infos["_diverged"] = self._true.copy()
-        return infos
+        mask = self._true.copy()
+        return {"reward_dist": out[:, kern.OUT_DIST].copy(), "_reward_dist": mask,
+                "reward_ctrl": out[:, kern.OUT_CTRL].copy(), "_reward_ctrl": mask,
+                "reward_success": out[:, kern.OUT_SUCCESS].copy(), "_reward_success": mask,
+                "distance": out[:, kern.OUT_DISTANCE].copy(), "_distance": mask,
+                "is_success": out[:, kern.OUT_IS_SUCCESS] > 0.0, "_is_success": mask,
+                "diverged": diverged, "_diverged": mask}
 
     def _warn(self, diverged: np.ndarray) -> None:
         if diverged.any():

@@ -20,9 +20,13 @@ import numpy as np
 from .kernels import batch as kbatch
 from .system import ADAPTIVE_METHODS, METHOD_CODES, METHODS, ParticleSystem, _check_dt
 
-#: batch size from which ``BatchSystem.advance`` uses the thread pool (measured on 2 cores: a
-#: copy of an 8-particle chain costs ~2 us per env step, the pool's wake-up ~30-100 us).
-PARALLEL_THRESHOLD = 128
+#: batch size from which ``BatchSystem.advance`` uses the thread pool. Measured on this 2-core
+#: machine under load (8-particle chain, 4 substeps, ~1.8 us per copy): called back to back the
+#: pool halves the time from B = 16 up, but after any pause between calls (a policy's forward
+#: pass, even a 1 ms sleep) the OpenMP pool takes ~15 ms to wake, more than B = 4096 copies cost
+#: serially (the workqueue layer wakes fast but gained nothing on busy cores). So the default
+#: keeps every realistic batch serial; pass ``parallel_threshold`` on an idle many-core machine.
+PARALLEL_THRESHOLD = 4096
 
 #: the integrators a batch (and an environment) can use: ``sim.METHODS`` minus the adaptive ones
 FIXED_STEP_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in ADAPTIVE_METHODS)

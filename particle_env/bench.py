@@ -1,0 +1,159 @@
+"""Speed of the particle envs, side by side with MuJoCo's Reacher-v5 when installed.
+
+``python -m particle_env.bench [--quick]`` prints env steps per second (medians over repeats) for
+a single env of each task, the native vector env at N = 1, 64, 256, 1024, the bare batched
+simulation it runs on, the vector env's overhead over it, Reacher-v5 (single and
+``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make`` time with a cold and a
+warm numba cache. Actions are drawn beforehand from a numpy Generator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+VECTOR_NS = (1, 64, 256, 1024)
+MAKE_SNIPPET = """
+import time
+t = time.perf_counter()
+import gymnasium as gym
+import particle_env
+env = gym.make("particle_env/ChainReach-v0")
+env.reset(seed=0)
+env.step(env.action_space.sample())
+print(time.perf_counter() - t)
+"""
+
+
+def median_rate(fn: Callable[[int], None], calls: int, repeats: int) -> float:
+    """Median calls per second of ``fn(k)`` for k in range(calls), over ``repeats`` runs."""
+    fn(0)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for k in range(calls):
+            fn(k)
+        times.append(time.perf_counter() - t)
+    return calls / float(np.median(times))
+
+
+def single_env_rate(env_id: str, steps: int, repeats: int) -> float:
+    """Env steps per second of ``gymnasium.make(env_id)`` (with its default wrappers)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape))
+    acts = acts.astype(np.float32)
+
+    def step(k: int) -> None:
+        _, _, terminated, truncated, _ = env.step(acts[k])
+        if terminated or truncated:
+            env.reset()
+
+    return median_rate(step, steps, repeats)
+
+
+def vector_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float]:
+    """(vector env, bare batched sim) env steps per second at ``n`` copies."""
+    import gymnasium as gym
+
+    from sim.batch import BatchSystem
+
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
+    acts = acts.astype(np.float32)
+    vec = median_rate(lambda k: venv.step(acts[k]), calls, repeats) * n
+    proto = venv.unwrapped.proto
+    batch = BatchSystem(proto.system, n)
+    batch.ctrl[:, 0] = 0.1
+    bare = median_rate(lambda k: batch.advance_code(proto._h, proto.substeps, proto._code),
+                       calls, repeats) * n
+    return vec, bare
+
+
+def reacher_rates(steps: int, calls: int, repeats: int) -> tuple[float, float] | None:
+    """(single, sync vector of 64) env steps per second of Reacher-v5, None without mujoco."""
+    if importlib.util.find_spec("mujoco") is None:
+        return None
+    import gymnasium as gym
+
+    single = single_env_rate("Reacher-v5", steps, repeats)
+    venv = gym.make_vec("Reacher-v5", num_envs=64, vectorization_mode="sync")
+    venv.reset(seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (calls, 64, 2)).astype(np.float32)
+    vec = median_rate(lambda k: venv.step(acts[k]), calls, repeats) * 64
+    return single, vec
+
+
+def first_make_times() -> tuple[float, float]:
+    """Seconds to import, make, reset and step ChainReach in a fresh process: with an empty
+    numba cache (everything compiles) and again with the cache it left (warm)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out = []
+        for _ in range(2):
+            res = subprocess.run([sys.executable, "-c", MAKE_SNIPPET], env=env, check=True,
+                                 capture_output=True, text=True)
+            out.append(float(res.stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m particle_env.bench", description=__doc__)
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer steps and repeats, no cold-cache make (about 20 s)")
+    args = parser.parse_args(argv)
+    import particle_env
+
+    steps, calls, repeats = (2000, 20, 3) if args.quick else (10000, 100, 5)
+    rows: list[tuple[str, str, str]] = []
+    singles = {}
+    for env_id in particle_env.ENV_IDS:
+        singles[env_id] = single_env_rate(env_id, steps, repeats)
+        rows.append((f"single {env_id.split('/')[1]}", f"{singles[env_id]:,.0f}", ""))
+    chain = "particle_env/ChainReach-v0"
+    vec = {}
+    for n in VECTOR_NS:
+        v, bare = vector_rates(chain, n, max(calls * 64 // max(n, 64), 5), repeats)
+        vec[n] = v
+        rows.append((f"vector ChainReach N={n}", f"{v:,.0f}",
+                     f"bare sim {bare:,.0f}/s, overhead {bare / v - 1:+.0%}"))
+    reacher = reacher_rates(steps, calls, repeats)
+    if reacher is None:
+        rows.append(("Reacher-v5 (MuJoCo)", "not installed",
+                     'pip install "particle-gym[mujoco]" to compare'))
+    else:
+        r1, r64 = reacher
+        rows.append(("single Reacher-v5", f"{r1:,.0f}",
+                     f"ChainReach single / Reacher = {singles[chain] / r1:.1f}x (target >= 3)"))
+        rows.append(("sync vector Reacher-v5 N=64", f"{r64:,.0f}",
+                     f"ChainReach N=256 / this = {vec[256] / r64:.1f}x (target >= 20)"))
+    if args.quick:
+        rows.append(("first make, cold / warm cache", "skipped", "(--quick)"))
+    else:
+        cold, warm = first_make_times()
+        rows.append(("first make, cold / warm cache", f"{cold:.2f} s / {warm:.2f} s",
+                     "import + make + reset + step in a fresh process"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in [*rows, ("", "env steps/s", "")])
+    print(f"{'measurement':<{w0}}  {'env steps/s':>{w1}}  notes")
+    print("-" * (w0 + w1 + 40))
+    for name, value, note in rows:
+        print(f"{name:<{w0}}  {value:>{w1}}  {note}")
+    print("overhead = (bare sim rate / vector env rate) - 1 (target < 30%); medians of "
+          f"{repeats} repeats")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
