@@ -1,0 +1,58 @@
+"""Per-env hyperparameters, RL Zoo style: one TOML file per env under ``train/configs/`` with a
+table per algorithm. Keys of a table:
+
+- ``n_envs``, ``timesteps``: defaults for ``--n-envs`` and ``--timesteps``.
+- ``eval_freq`` (total env steps between evaluations), ``eval_episodes``, ``eval_envs``.
+- ``normalize``: ``VecNormalize`` arguments (its ``gamma`` defaults to the model's), or false.
+- ``env_kwargs``: constructor arguments of the env.
+- ``model``: keyword arguments of the SB3 algorithm; ``model.policy_kwargs.activation_fn`` is
+  a name ("tanh", "relu") resolved to the ``torch.nn`` class.
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+from typing import Any
+
+from torch import nn
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10 needs the tomli backport
+    import tomli as tomllib
+
+CONFIG_DIR = Path(__file__).with_name("configs")
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU,
+                                           "leaky_relu": nn.LeakyReLU}
+DEFAULTS: dict[str, Any] = {"n_envs": 8, "timesteps": 100_000, "eval_freq": 20_000,
+                            "eval_episodes": 20, "eval_envs": 10, "normalize": {},
+                            "env_kwargs": {}, "model": {}}
+
+
+def config_path(env: str) -> Path:
+    """The default config file of ``env`` (short id, e.g. ``ParticleReach-v0``)."""
+    return CONFIG_DIR / f"{env}.toml"
+
+
+def load_config(path: Path, algo: str) -> dict[str, Any]:
+    """The ``[algo]`` table of ``path`` over ``DEFAULTS`` (a plain, JSON-serialisable dict)."""
+    with open(path, "rb") as fh:
+        tables = tomllib.load(fh)
+    if algo not in tables:
+        raise KeyError(f"{path} has no [{algo}] table; it has {sorted(tables)}")
+    cfg = copy.deepcopy(DEFAULTS)
+    cfg.update(copy.deepcopy(tables[algo]))
+    return cfg
+
+
+def model_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's keyword arguments with names such as ``activation_fn`` resolved."""
+    kwargs = copy.deepcopy(cfg["model"])
+    pk = kwargs.get("policy_kwargs", {})
+    if isinstance(pk.get("activation_fn"), str):
+        pk["activation_fn"] = ACTIVATIONS[pk["activation_fn"]]
+    if pk:
+        kwargs["policy_kwargs"] = pk
+    return kwargs
