@@ -96,6 +96,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     #: the time limit registered with the env (steps); the vector env uses it by default
     default_max_episode_steps: ClassVar[int] = 200
     frame_size: tuple[int, int] = (256, 256)  # (W, H) pixels
+    particle_radius: float = 0.04  # drawn radius (m)
 
     system: sim.ParticleSystem
     _init_kwargs: dict[str, Any]
@@ -279,7 +280,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         c.clear()
         up = self.system.dim - 1
         xy = Y[:, 0][:, [0, up]]
-        r_px = max(3.0, 0.04 * c.scale)
+        r_px = max(3.0, self.particle_radius * c.scale)
         c.disk(target[[0, up]], self._par[kern.P_RADIUS] * c.scale, TARGET, ring=2.0)
         c.disk(target[[0, up]], 3.0, TARGET)
         for i, j in self.system.packed().sp_ij:

@@ -65,6 +65,8 @@ class ParticleReachEnv(ParticleEnv):
     - v0: initial version.
     """
 
+    particle_radius = 0.07
+
     def __init__(self, *, mass: float | tuple[float, float] = 1.0,
                  drag: float | tuple[float, float] = 0.5, gravity: float = 9.81,
                  restitution: float = 0.5, friction: float = 0.3, max_thrust: float = 20.0,

@@ -62,6 +62,8 @@ class VortexNavEnv(ParticleEnv):
     - v0: initial version.
     """
 
+    particle_radius = 0.07
+
     def __init__(self, *, field: float | tuple[float, float] = -2.0,
                  vortex_strength: float | tuple[float, float] = 1.0, charge: float = 1.0,
                  mass: float = 1.0, drag: float = 0.5, core: float = 0.1,

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import os
 import pickle
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +24,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 IDS = particle_env.ENV_IDS
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def rollout(env: gym.Env, seed: int, steps: int = 60) -> list[np.ndarray]:
@@ -83,6 +87,16 @@ def test_rgb_array_frames(env_id: str) -> None:
     for _ in range(15):
         env.step(np.ones(env.action_space.shape, dtype=np.float32))
     assert not np.array_equal(first, env.render())
+
+
+def test_rgb_array_needs_no_pygame() -> None:
+    code = ("import sys, gymnasium as gym, particle_env\n"
+            "env = gym.make('particle_env/VortexNav-v0', render_mode='rgb_array')\n"
+            "env.reset(seed=0)\n"
+            "assert env.render().shape == (256, 256, 3)\n"
+            "assert 'pygame' not in sys.modules\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=ROOT)
 
 
 def test_human_mode_opens_a_window() -> None:
