@@ -154,6 +154,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                            system._args[8]), strict=True)}
         self._batch = BatchSystem.over(system)
         self._target = np.zeros((1, d))
+        self._randomised = np.zeros(1, dtype=bool)
         self._act = np.zeros((1, n_act))
         self._obs = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
         self._out = np.zeros((1, kern.OUT_COLS))
@@ -181,13 +182,24 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                              f"{self.system.dim} (m), got {options['target']!r}")
         return target
 
-    def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray) -> None:
-        """Write ``start`` into copy ``b`` of ``batch`` and row ``b`` of ``target``."""
+    def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray,
+                    randomised: np.ndarray) -> None:
+        """Write ``start`` into copy ``b`` of ``batch`` and row ``b`` of ``target``.
+
+        ``randomised[b]`` records whether copy b's scene arrays were replaced by an earlier start
+        (then the defaults are restored when ``start`` has none).
+        """
         batch.reset_copy(b, start.x, start.v, 0.0)
         batch.ctrl[b] = 0.0
+        custom = False
         for name in SCENE_ARRAYS:
             value = getattr(start, name)
-            getattr(batch, name)[b] = self._scene0[name] if value is None else value
+            if value is not None:
+                getattr(batch, name)[b] = value
+                custom = True
+            elif randomised[b]:
+                getattr(batch, name)[b] = self._scene0[name]
+        randomised[b] = custom
         target[b] = start.target
 
     def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, obs: np.ndarray,
@@ -223,7 +235,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         start = self._sample(self.np_random, options)
-        self.apply_start(self._batch, 0, start, self._target)
+        self.apply_start(self._batch, 0, start, self._target, self._randomised)
         self._act[:] = 0.0
         self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
         self._has_reset = True
@@ -316,6 +328,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                 "arrays": {"Y": b.Y.copy(), "t": b.t.copy(), "ctrl": b.ctrl.copy(),
                            "target": self._target.copy(), "act": self._act.copy(),
                            "obs": self._obs.copy(), "out": self._out.copy(),
+                           "randomised": self._randomised.copy(),
                            **{name: getattr(b, name).copy() for name in SCENE_ARRAYS}},
                 "np_random": self._np_random, "np_random_seed": self._np_random_seed,
                 "has_reset": self._has_reset}
@@ -331,6 +344,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._act[...] = arrays["act"]
         self._obs[...] = arrays["obs"]
         self._out[...] = arrays["out"]
+        self._randomised[...] = arrays["randomised"]
         self._np_random = state["np_random"]
         self._np_random_seed = state["np_random_seed"]
         self._has_reset = state["has_reset"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -92,9 +93,11 @@ class ChainReachEnv(ParticleEnv):
                        "stiffness": uniform_param("stiffness", stiffness),
                        "damping": uniform_param("damping", damping),
                        "friction": uniform_param("friction", friction)}
+        self._randomise = any(lo != hi for lo, hi in self.ranges.values())
         if self.ranges["mass"][0] <= 0 or min(r[0] for r in self.ranges.values()) < 0:
             raise ValueError("mass must be > 0 and stiffness, damping, friction >= 0")
         n, d = self.n_particles, dim
+        self._offsets = (np.arange(n) * spacing)[:, None]
         x = np.zeros((n, d))
         x[:, 0] = np.arange(n) * spacing
         up = np.zeros(d)
@@ -117,36 +120,38 @@ class ChainReachEnv(ParticleEnv):
                     radius=target_radius, vmax=1e6, view=(-2.0, 2.0, -0.25, 1.0),
                     render_mode=render_mode)
 
-    def _direction(self, rng: np.random.Generator) -> np.ndarray:
-        """A random unit vector along the floor."""
-        u = np.zeros(self.dim)
+    def _direction(self, u: float) -> np.ndarray:
+        """A unit vector along the floor from a uniform number ``u`` in [0, 1)."""
+        e = np.zeros(self.dim)
         if self.dim == 2:
-            u[0] = 1.0 if rng.uniform() < 0.5 else -1.0
+            e[0] = 1.0 if u < 0.5 else -1.0
         else:
-            phi = rng.uniform(0.0, 2.0 * np.pi)
-            u[0], u[1] = np.cos(phi), np.sin(phi)
-        return u
+            e[0], e[1] = math.cos(2.0 * math.pi * u), math.sin(2.0 * math.pi * u)
+        return e
 
     def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
-        opts = dict(options or {})
-        unknown = set(opts) - {"target", *self.ranges}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; ChainReach takes "
-                             f"target, {', '.join(self.ranges)}")
+        opts = options or {}
+        if opts:
+            unknown = set(opts) - {"target", *self.ranges}
+            if unknown:
+                raise ValueError(f"unknown reset options {sorted(unknown)}; ChainReach takes "
+                                 f"target, {', '.join(self.ranges)}")
         n, d = self.n_particles, self.dim
+        r = rng.random(2 * d)  # one draw per reset: cheap autoresets in the vector env
         head = np.zeros(d)
-        head[: d - 1] = rng.uniform(-0.5, 0.5, size=d - 1)
-        u = self._direction(rng)
-        x = head + np.arange(n)[:, None] * self.spacing * u
-        target = x[-1] + rng.uniform(0.3, 1.0) * self._direction(rng)
+        head[: d - 1] = r[: d - 1] - 0.5
+        x = head + self._offsets * self._direction(r[d - 1])
+        target = x[-1] + (0.3 + 0.7 * r[d]) * self._direction(r[d + 1])
         target[-1] = 0.0
+        start = Start(x=x, v=np.zeros((n, d)), target=self._target_option(options, target))
+        if not (opts or self._randomise):
+            return start
         vals = {}
         for key, rr in self.ranges.items():
             value = float(opts[key]) if key in opts else draw(rng, rr)
             if not (np.isfinite(value) and value >= 0 and (key != "mass" or value > 0)):
                 raise ValueError(f"{key} must be finite and >= 0 (mass > 0), got {value!r}")
             vals[key] = value
-        start = Start(x=x, v=np.zeros((n, d)), target=self._target_option(options, target))
         if vals["mass"] != self.ranges["mass"][0]:
             pp = self._scene0["pp"].copy()
             pp[:, PP_M], pp[:, PP_MINV] = vals["mass"], 1.0 / vals["mass"]

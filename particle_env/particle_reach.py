@@ -95,8 +95,9 @@ class ParticleReachEnv(ParticleEnv):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; "
                              "ParticleReach takes target, mass, drag")
-        x = np.array([[rng.uniform(-1.0, 1.0), rng.uniform(0.0, 1.0)]])
-        target = np.array([rng.uniform(-1.0, 1.0), rng.uniform(0.2, 1.5)])
+        r = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
+        x = np.array([[2.0 * r[0] - 1.0, r[1]]])
+        target = np.array([2.0 * r[2] - 1.0, 0.2 + 1.3 * r[3]])
         m = float(opts.get("mass", draw(rng, self.mass_range)))
         k = float(opts.get("drag", draw(rng, self.drag_range)))
         start = Start(x=x, v=np.zeros((1, 2)), target=self._target_option(options, target))

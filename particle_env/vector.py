@@ -71,6 +71,7 @@ class ParticleVectorEnv(VectorEnv):
         self._obs = np.zeros((N, self.single_observation_space.shape[0]), dtype=np.float32)
         self._out = np.zeros((N, kern.OUT_COLS))
         self._steps = np.zeros(N, dtype=np.int64)
+        self._randomised = np.zeros(N, dtype=bool)
         self._prev_done = np.zeros(N, dtype=bool)
         self._rngs: list[np.random.Generator] | None = None
         self._options: dict[str, Any] | None = None
@@ -85,7 +86,7 @@ class ParticleVectorEnv(VectorEnv):
     def _reset_copy(self, b: int) -> None:
         assert self._rngs is not None
         start = self.proto._sample(self._rngs[b], self._options)
-        self.proto.apply_start(self.batch, b, start, self._target)
+        self.proto.apply_start(self.batch, b, start, self._target, self._randomised)
         self._steps[b] = 0
         sl = slice(b, b + 1)
         self._act[sl] = 0.0
@@ -201,7 +202,8 @@ class ParticleVectorEnv(VectorEnv):
                 "arrays": {name: getattr(b, name).copy() for name in
                            ("Y", "t", "ctrl", "pp", "g", "sp_par", "vort", "planes")},
                 "env": {name: getattr(self, name).copy() for name in
-                        ("_target", "_act", "_obs", "_out", "_steps", "_prev_done")}}
+                        ("_target", "_act", "_obs", "_out", "_steps", "_prev_done",
+                         "_randomised")}}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         type(self).__init__(self, **state["kwargs"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -90,10 +91,11 @@ class VortexNavEnv(ParticleEnv):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; VortexNav takes "
                              "target, field, vortex_strength")
-        r0, a0 = rng.uniform(0.6, 1.4), rng.uniform(0.0, 2.0 * np.pi)
-        r1, a1 = rng.uniform(0.6, 1.4), a0 + rng.uniform(0.5 * np.pi, 1.5 * np.pi)
-        x = np.array([[r0 * np.cos(a0), r0 * np.sin(a0)]])
-        target = np.array([r1 * np.cos(a1), r1 * np.sin(a1)])
+        u = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
+        r0, a0 = 0.6 + 0.8 * u[0], 2.0 * math.pi * u[1]
+        r1, a1 = 0.6 + 0.8 * u[2], a0 + math.pi * (0.5 + u[3])
+        x = np.array([[r0 * math.cos(a0), r0 * math.sin(a0)]])
+        target = np.array([r1 * math.cos(a1), r1 * math.sin(a1)])
         B = float(opts.get("field", draw(rng, self.field_range)))
         mag = float(opts.get("vortex_strength", draw(rng, self.vortex_range)))
         if not (np.isfinite(B) and np.isfinite(mag)):
