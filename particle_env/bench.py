@@ -63,22 +63,31 @@ def single_env_rate(env_id: str, steps: int, repeats: int) -> float:
 
 
 def vector_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float]:
-    """(vector env, bare batched sim) env steps per second at ``n`` copies."""
+    """(vector env, bare batched sim) env steps per second at ``n`` copies, measured in
+    alternation so that both see the same machine load. The bare sim gets the same actions
+    (written straight into its control forces) from the same start states."""
     import gymnasium as gym
 
     from sim.batch import BatchSystem
 
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
     venv.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
-    acts = acts.astype(np.float32)
-    vec = median_rate(lambda k: venv.step(acts[k]), calls, repeats) * n
     proto = venv.unwrapped.proto
     batch = BatchSystem(proto.system, n)
-    batch.ctrl[:, 0] = 0.1
-    bare = median_rate(lambda k: batch.advance_code(proto._h, proto.substeps, proto._code),
-                       calls, repeats) * n
-    return vec, bare
+    batch.Y[...] = venv.unwrapped.batch.Y
+    acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
+    acts = acts.astype(np.float32)
+    rows, cols, scale = proto._act_rows, proto._act_cols, proto._act_scale
+
+    def bare(k: int) -> None:
+        batch.ctrl[:, rows, cols] = acts[k] * scale
+        batch.advance_code(proto._h, proto.substeps, proto._code)
+
+    vec_rates, bare_rates = [], []
+    for _ in range(repeats):
+        vec_rates.append(median_rate(lambda k: venv.step(acts[k]), calls, 1) * n)
+        bare_rates.append(median_rate(bare, calls, 1) * n)
+    return float(np.median(vec_rates)), float(np.median(bare_rates))
 
 
 def reacher_rates(steps: int, calls: int, repeats: int) -> tuple[float, float] | None:

@@ -20,7 +20,7 @@ from numba import njit, prange
 from .integrate import advance
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, error_model="numpy")
 def advance_batch(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
                   planes, work, fxv, max_abs, status, done):
     """Advance every copy by ``nsteps`` steps of ``dt`` seconds, one after the other."""
@@ -33,7 +33,7 @@ def advance_batch(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, s
     return _count(status)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, error_model="numpy")
 def _count(status):
     bad = 0
     for b in range(status.shape[0]):
@@ -42,7 +42,7 @@ def _count(status):
     return bad
 
 
-@njit(cache=True, parallel=True, _nrt=False)
+@njit(cache=True, parallel=True, _nrt=False, error_model="numpy")
 def advance_batch_parallel(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
                            vort, planes, work, fxv, max_abs, status, done, nchunks):
     """As :func:`advance_batch`, the copies split into ``nchunks`` contiguous chunks that run on
