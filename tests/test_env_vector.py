@@ -19,8 +19,8 @@ N = 4
 LIMIT = 12  # a short time limit so that autoresets happen inside the test
 
 
-def actions(env_id: str, steps: int, seed: int = 0) -> np.ndarray:
-    dim = gym.make(env_id).action_space.shape[0]
+def actions(env_id: str, steps: int, seed: int = 0, **kw: object) -> np.ndarray:
+    dim = gym.make(env_id, **kw).action_space.shape[0]
     return np.random.default_rng(seed).uniform(-1.5, 1.5, (steps, N, dim)).astype(np.float32)
 
 
@@ -36,9 +36,14 @@ def test_make_vec_returns_the_native_vector_env() -> None:
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
 
 
-@pytest.mark.parametrize("env_id", IDS)
-def test_vector_env_equals_single_envs_next_step_autoreset(env_id: str) -> None:
-    kw = {"target_radius": 0.3} if env_id != IDS[1] else {}  # make successes happen too
+CASES = [(IDS[0], {"target_radius": 0.3}),  # a large radius: successes happen too
+         (IDS[1], {}),
+         (IDS[1], {"dim": 3, "control": "all", "n_particles": 4, "friction": (0.2, 0.8)}),
+         (IDS[2], {"target_radius": 0.3, "field": (-2.5, -1.5)})]
+
+
+@pytest.mark.parametrize(("env_id", "kw"), CASES)
+def test_vector_env_equals_single_envs_next_step_autoreset(env_id: str, kw: dict) -> None:
     venv = make_vec(env_id, **kw)
     singles = [gym.make(env_id, max_episode_steps=LIMIT, **kw) for _ in range(N)]
     obs, _ = venv.reset(seed=11)
@@ -46,7 +51,7 @@ def test_vector_env_equals_single_envs_next_step_autoreset(env_id: str) -> None:
         assert np.array_equal(obs[i], env.reset(seed=11 + i)[0])
     done = np.zeros(N, dtype=bool)
     n_done = 0
-    for a in actions(env_id, 3 * LIMIT):
+    for a in actions(env_id, 3 * LIMIT, **kw):
         obs, rew, term, trunc, info = venv.step(a)
         for i, env in enumerate(singles):
             if done[i]:  # Gymnasium's next-step autoreset
