@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from train.config import CONFIG_DIR, load_config, model_kwargs
 from train.controllers import CONTROLLERS
 from train.evaluate import load_policy, random_policy, rollout
-from train.vec import NativeVecEnv, full_id, make_env
+from train.vec import full_id, make_env, timer_of
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_save_load_round_trip_keeps_policy_and_stats(
         saved: tuple[PPO, VecNormalize, Path]) -> None:
     model, env, d = saved
     policy = load_policy(d / "model.zip", d / "vecnormalize.pkl", "ParticleReach-v0", {}, "ppo")
-    loaded = VecNormalize.load(str(d / "vecnormalize.pkl"), NativeVecEnv("ParticleReach-v0", 1))
+    loaded = VecNormalize.load(str(d / "vecnormalize.pkl"), make_env("ParticleReach-v0", 1, 0))
     np.testing.assert_array_equal(loaded.obs_rms.mean, env.obs_rms.mean)
     np.testing.assert_array_equal(loaded.obs_rms.var, env.obs_rms.var)
     obs = np.random.default_rng(0).uniform(-1, 1, (16, 8)).astype(np.float32)
@@ -68,22 +68,29 @@ def test_rollout_episode_i_is_the_single_env_reset_with_seed_plus_i() -> None:
         assert ret == pytest.approx(row["returns"][i], abs=1e-5)
 
 
-def test_native_vec_env_follows_the_sb3_contract() -> None:
-    env = NativeVecEnv("ParticleReach-v0", 3)
-    env.seed(5)
+def test_env_stack_counts_env_time_and_keeps_the_sb3_contract() -> None:
+    env = make_env("ParticleReach-v0", 3, 5)
+    timer = timer_of(env)
+    assert timer.env_seconds == 0.0  # the warm-up step is not counted
     obs = env.reset()
     assert obs.shape == (3, 8)
     steps = 0
     dones = np.zeros(3, dtype=bool)
     while not dones.any():
-        obs, rew, dones, infos = env.step(np.zeros((3, 2), dtype=np.float32))
-        assert rew.dtype == np.float32 and len(infos) == 3
+        obs, _, dones, infos = env.step(np.zeros((3, 2), dtype=np.float32))
+        assert len(infos) == 3
         steps += 1
     assert steps == 200 and dones.all()  # zero thrust never succeeds: every copy times out
     for info in infos:
         assert info["TimeLimit.truncated"] and not info["is_success"]
         assert info["terminal_observation"].shape == (8,)
-    assert env.env_seconds > 0 and env.env_calls == 200
+        assert info["episode"]["l"] == 200
+    assert timer.env_seconds > 0 and timer.env_calls == 200
+
+
+def test_seeded_stacks_agree() -> None:
+    a, b = make_env("ChainReach-v0", 2, 9), make_env("ChainReach-v0", 2, 9)
+    np.testing.assert_array_equal(a.reset(), b.reset())
 
 
 @pytest.mark.parametrize("path", sorted(CONFIG_DIR.glob("*.toml")), ids=lambda p: p.stem)

@@ -27,6 +27,7 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     proc = _run("-m", "train", "--env", "ParticleReach-v0", "--algo", "ppo", "--quick",
                 "--no-progress", "--seed", "3", "--out", str(out))
     assert "steps/s" in proc.stdout and "env time" in proc.stdout
+    assert "scripted" in proc.stdout and "GIF:" in proc.stdout  # the final evaluation table
     (run,) = out.iterdir()
     return run
 
@@ -59,6 +60,6 @@ def test_sac_quick_runs_in_process(tmp_path: Path) -> None:
     from train.__main__ import main
 
     assert main(["--env", "VortexNav-v0", "--algo", "sac", "--quick", "--no-progress",
-                 "--out", str(tmp_path)]) == 0
+                 "--eval-episodes", "0", "--out", str(tmp_path)]) == 0
     (run,) = tmp_path.iterdir()
     assert (run / "model.zip").exists() and (run / "vecnormalize.pkl").exists()

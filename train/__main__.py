@@ -1,4 +1,4 @@
-"""``python -m train``: train PPO or SAC on a ``particle_env`` task.
+"""``python -m train``: train PPO or SAC on a ``particle_env`` task, then evaluate it.
 
 One run writes one folder ``<out>/<env>-<algo>-<seed>-<time>/`` holding the resolved config
 (``config.json``), the final model (``model.zip``) with its ``VecNormalize`` statistics
@@ -6,6 +6,8 @@ One run writes one folder ``<out>/<env>-<algo>-<seed>-<time>/`` holding the reso
 ``best_vecnormalize.pkl``), ``evaluations.npz``, the training episodes (``monitor.csv``),
 TensorBoard logs (``tb/``) and ``summary.json`` with timesteps, wall time and the environment's
 share of it (time inside the vector env's ``step``/``reset`` calls over total training time).
+At the end ``train.evaluate`` scores the final model against a random and a scripted policy
+(``results.json``, ``learning_curve.png``, ``episodes.gif``) and prints the table.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 
 from .config import config_path, load_config, model_kwargs
-from .vec import full_id, make_env, native_of, short_id
+from .vec import full_id, make_env, short_id, timer_of
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
 
@@ -62,6 +64,8 @@ class Args:
     """show SB3's progress bar"""
     env_kwargs: str | None = None
     """JSON object of env constructor arguments, merged over the config's"""
+    eval_episodes: int | None = None
+    """episodes of the final ``train.evaluate`` run (default 100, 4 with --quick; 0: skip)"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -184,7 +188,7 @@ def train(args: Args) -> Path:
     if venv_norm is not None:
         venv_norm.save(str(run / "vecnormalize.pkl"))
 
-    train_native, eval_native = native_of(env), native_of(eval_env)
+    train_timer, eval_timer = timer_of(env), timer_of(eval_env)
     steps = int(model.num_timesteps)
     last_success = None
     ev = np.load(run / "evaluations.npz") if (run / "evaluations.npz").exists() else None
@@ -192,10 +196,10 @@ def train(args: Args) -> Path:
         last_success = float(np.mean(ev["successes"][-1]))
     summary = {"env": env_name, "algo": args.algo, "seed": args.seed, "timesteps": steps,
                "wall_seconds": wall, "cpu_seconds": cpu, "steps_per_second": steps / wall,
-               "env_seconds": train_native.env_seconds,
-               "env_share": train_native.env_seconds / wall,
-               "eval_env_seconds": eval_native.env_seconds,
-               "env_share_incl_eval": (train_native.env_seconds + eval_native.env_seconds)
+               "env_seconds": train_timer.env_seconds,
+               "env_share": train_timer.env_seconds / wall,
+               "eval_env_seconds": eval_timer.env_seconds,
+               "env_share_incl_eval": (train_timer.env_seconds + eval_timer.env_seconds)
                / wall, "last_eval_success": last_success, "n_envs": cfg["n_envs"]}
     (run / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     env.close()
@@ -203,7 +207,7 @@ def train(args: Args) -> Path:
     print(f"\nrun folder: {run}")
     print(f"timesteps {steps} in {wall:.1f} s wall ({cpu:.1f} s CPU) = {steps / wall:.0f} "
           f"steps/s ({cfg['n_envs']} envs, {torch.get_num_threads()} torch thread(s))")
-    print(f"env time: {train_native.env_seconds:.2f} s = {100 * summary['env_share']:.1f}% "
+    print(f"env time: {train_timer.env_seconds:.2f} s = {100 * summary['env_share']:.1f}% "
           f"of training wall time ({100 * summary['env_share_incl_eval']:.1f}% with the "
           "eval env)")
     if last_success is not None:
@@ -213,8 +217,18 @@ def train(args: Args) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m train``."""
-    train(parse_args(argv))
+    """Entry point of ``python -m train``: train, then evaluate against the baselines."""
+    args = parse_args(argv)
+    run = train(args)
+    episodes = args.eval_episodes if args.eval_episodes is not None else (
+        4 if args.quick else 100)
+    if episodes > 0:
+        from .evaluate import evaluate, format_table
+
+        results = evaluate(run, episodes, gif_episodes=1 if args.quick else 4)
+        print("\n" + format_table(results))
+        print(f"results: {run / 'results.json'}\nlearning curve: {results['learning_curve']}"
+              f"\nGIF: {results['gif']}")
     return 0
 
 

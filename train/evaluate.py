@@ -25,7 +25,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from .controllers import CONTROLLERS
-from .vec import NativeVecEnv, full_id, short_id
+from .vec import full_id, make_env, short_id
 
 Policy = Callable[[np.ndarray], np.ndarray]
 EVAL_SEED = 1_000_000  # far from the training (seed + i) and EvalCallback (seed + 10_000 + i) seeds
@@ -55,7 +55,7 @@ def load_policy(model_path: Path, stats_path: Path | None, env_id: str,
         model = (SAC if cls is PPO else PPO).load(model_path, device="cpu")
     norm: VecNormalize | None = None
     if stats_path is not None:
-        norm = VecNormalize.load(str(stats_path), NativeVecEnv(env_id, 1, env_kwargs))
+        norm = VecNormalize.load(str(stats_path), make_env(env_id, 1, 0, env_kwargs=env_kwargs))
         norm.training = False
 
     def policy(obs: np.ndarray) -> np.ndarray:
