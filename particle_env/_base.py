@@ -166,7 +166,6 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._act_shape = (n_act,)
         self._canvas: Canvas | None = None
         self._window: Window | None = None
-        self._has_reset = False
 
     # -- the task --------------------------------------------------------------------------
     def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
@@ -207,7 +206,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS)`` of the
         states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m) and clipped actions ``(B, A)``."""
         kern.observe_reward(Y, target, act, self._pos_idx, self._vel_idx, self._track,
-                         self._obs_lo, self._obs_hi, self._par, obs, out)
+                            self._obs_lo, self._obs_hi, self._par, obs, out)
 
     def write_action(self, action: Any, ctrl: np.ndarray, clipped: np.ndarray) -> None:
         """Check, clip and scale a batch of actions ``(B, A)`` into ``ctrl`` (N); a NaN or
@@ -222,11 +221,11 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"action must be finite, got {action!r}; the environment state is "
                              "unchanged")
 
-    def divergence_message(self) -> str:
-        """Why the physics diverged, naming the stability bound (see ``stability_note``)."""
-        sp = self._batch.sp_par[0]
-        ks = float(sp[:, SP_KS].max()) if sp.shape[0] else 0.0
-        m = float(self._batch.pp[0, :, PP_M].min())
+    def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
+        """Why a copy with particle parameters ``pp`` and spring parameters ``sp_par`` (layout of
+        :mod:`sim.kernels.layout`) diverged, naming the stability bound (``stability_note``)."""
+        ks = float(sp_par[:, SP_KS].max()) if sp_par.shape[0] else 0.0
+        m = float(pp[:, PP_M].min())
         return ("the physics diverged and the episode was truncated: "
                 + stability_note(self.integrator, self._h, ks, m))
 
@@ -238,7 +237,6 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self.apply_start(self._batch, 0, start, self._target, self._randomised)
         self._act[:] = 0.0
         self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
-        self._has_reset = True
         if self.render_mode == "human":
             self.render()
         return self._obs[0].copy(), {"distance": float(self._out[0, kern.OUT_DISTANCE])}
@@ -256,7 +254,8 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         kern.observe_reward(*self._obs_args)
         reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()
         if diverged:
-            warnings.warn(self.divergence_message(), PhysicsDivergenceWarning, stacklevel=2)
+            warnings.warn(self.divergence_message(self._batch.pp[0], self._batch.sp_par[0]),
+                          PhysicsDivergenceWarning, stacklevel=2)
         info = {"reward_dist": r_dist, "reward_ctrl": r_ctrl, "reward_success": r_succ,
                 "distance": dist, "is_success": succ > 0.0, "diverged": diverged}
         if self.render_mode == "human":
@@ -330,8 +329,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                            "obs": self._obs.copy(), "out": self._out.copy(),
                            "randomised": self._randomised.copy(),
                            **{name: getattr(b, name).copy() for name in SCENE_ARRAYS}},
-                "np_random": self._np_random, "np_random_seed": self._np_random_seed,
-                "has_reset": self._has_reset}
+                "np_random": self._np_random, "np_random_seed": self._np_random_seed}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         type(self).__init__(self, **state["kwargs"])
@@ -347,4 +345,3 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._randomised[...] = arrays["randomised"]
         self._np_random = state["np_random"]
         self._np_random_seed = state["np_random_seed"]
-        self._has_reset = state["has_reset"]

@@ -148,8 +148,10 @@ class ParticleVectorEnv(VectorEnv):
     def _warn(self, diverged: np.ndarray) -> None:
         if diverged.any():
             idx = np.flatnonzero(diverged)
-            warnings.warn(f"copies {idx.tolist()}: " + self.proto.divergence_message(),
-                          PhysicsDivergenceWarning, stacklevel=3)
+            b = int(idx[0])
+            msg = self.proto.divergence_message(self.batch.pp[b], self.batch.sp_par[b])
+            warnings.warn(f"copies {idx.tolist()}: {msg}", PhysicsDivergenceWarning,
+                          stacklevel=3)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                   np.ndarray, dict[str, Any]]:

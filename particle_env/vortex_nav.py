@@ -43,8 +43,10 @@ class VortexNavEnv(ParticleEnv):
 
     ## Starting State
     Particle at rest at radius ~ U(0.6, 1.4) m and a random angle; the target at radius
-    ~ U(0.6, 1.4) m, 90-270 degrees further round. ``reset(options=...)`` accepts ``target``,
-    ``field`` and ``vortex_strength``.
+    ~ U(0.85, 1.15) m, 90-270 degrees further round. (With the defaults the net radial force
+    holds the particle within a few cm of the R = 1 m orbit against full thrust: targets lie
+    where the orbit can take it, and the agent's job is to ride it and time its thrust.)
+    ``reset(options=...)`` accepts ``target``, ``field`` and ``vortex_strength``.
 
     ## Episode End
     Terminated within ``target_radius`` of the target; truncated at the time limit
@@ -93,7 +95,7 @@ class VortexNavEnv(ParticleEnv):
                              "target, field, vortex_strength")
         u = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         r0, a0 = 0.6 + 0.8 * u[0], 2.0 * math.pi * u[1]
-        r1, a1 = 0.6 + 0.8 * u[2], a0 + math.pi * (0.5 + u[3])
+        r1, a1 = 0.85 + 0.3 * u[2], a0 + math.pi * (0.5 + u[3])
         x = np.array([[r0 * math.cos(a0), r0 * math.sin(a0)]])
         target = np.array([r1 * math.cos(a1), r1 * math.sin(a1)])
         B = float(opts.get("field", draw(rng, self.field_range)))

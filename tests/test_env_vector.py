@@ -113,7 +113,8 @@ def test_vector_env_divergence_truncates_only_that_copy() -> None:
     venv = make_vec(IDS[1]).unwrapped
     venv.reset(seed=0)
     venv.batch.sp_par[1, :, 0] = 1e7  # copy 1 only: beyond symplectic Euler's bound
-    with pytest.warns(particle_env.PhysicsDivergenceWarning, match="copies \\[1\\]"):
+    match = "copies \\[1\\]: .*ks=1e\\+07"
+    with pytest.warns(particle_env.PhysicsDivergenceWarning, match=match):
         obs, _, _, trunc, info = venv.step(np.ones((N, 2)))
     assert trunc.tolist() == [False, True, False, False]
     assert info["diverged"].tolist() == [False, True, False, False]
