@@ -62,6 +62,26 @@ def single_env_rate(env_id: str, steps: int, repeats: int) -> float:
     return median_rate(step, steps, repeats)
 
 
+def parallel_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float, int]:
+    """(serial, prange) bare batched-sim env steps per second at ``n`` copies called back to
+    back (the thread pool's best case), and the thread count."""
+    import gymnasium as gym
+
+    from sim.batch import BatchSystem
+
+    proto = gym.make(env_id).unwrapped
+    serial = BatchSystem(proto.system, n, parallel_threshold=10**9)
+    par = BatchSystem(proto.system, n, parallel_threshold=1)
+    for b in (serial, par):
+        b.ctrl[:, 0] = 1.0
+    rates: dict[int, list[float]] = {0: [], 1: []}
+    for _ in range(repeats):
+        for key, b in enumerate((serial, par)):
+            rates[key].append(median_rate(
+                lambda k, b=b: b.advance_code(proto._h, proto.substeps, proto._code), calls, 1))
+    return (float(np.median(rates[0])) * n, float(np.median(rates[1])) * n, par.threads)
+
+
 def vector_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float]:
     """(vector env, bare batched sim) env steps per second at ``n`` copies, measured in
     alternation so that both see the same machine load. The bare sim gets the same actions
@@ -124,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import particle_env
 
-    steps, calls, repeats = (2000, 20, 3) if args.quick else (10000, 100, 5)
+    steps, calls, repeats = (2000, 20, 3) if args.quick else (10000, 100, 7)
+    env_steps = 8192 if args.quick else 65536  # per repeat of a vector env measurement
     rows: list[tuple[str, str, str]] = []
     singles = {}
     for env_id in particle_env.ENV_IDS:
@@ -133,10 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     chain = "particle_env/ChainReach-v0"
     vec = {}
     for n in VECTOR_NS:
-        v, bare = vector_rates(chain, n, max(calls * 64 // max(n, 64), 5), repeats)
+        # about the same number of env steps (and seconds) per repeat at every N
+        v, bare = vector_rates(chain, n, max(min(env_steps // n, steps // 5), 5), repeats)
         vec[n] = v
         rows.append((f"vector ChainReach N={n}", f"{v:,.0f}",
                      f"bare sim {bare:,.0f}/s, overhead {bare / v - 1:+.0%}"))
+    ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), repeats)
+    rows.append(("bare sim N=1024, prange", f"{par:,.0f}",
+                 f"{threads} threads, back to back; serial {ser:,.0f}/s ({par / ser:.2f}x)"))
     reacher = reacher_rates(steps, calls, repeats)
     if reacher is None:
         rows.append(("Reacher-v5 (MuJoCo)", "not installed",
