@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import itertools
 import json
-import os
 import subprocess
 import sys
 import time
@@ -172,7 +171,9 @@ def train(args: Args) -> Path:
 
     model = ALGOS[args.algo]("MlpPolicy", env, seed=args.seed, verbose=0, device="cpu",
                              **kwargs)
-    model.set_logger(configure(str(run / "tb"), ["stdout", "csv", "tensorboard"]))
+    # the console shows the progress bar, or (without it) SB3's table of each rollout
+    outputs = ["csv", "tensorboard"] if args.progress else ["stdout", "csv", "tensorboard"]
+    model.set_logger(configure(str(run / "tb"), outputs))
     eval_cb = EvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"],
                            eval_freq=max(cfg["eval_freq"] // cfg["n_envs"], 1),
                            log_path=str(run), best_model_save_path=str(run),
@@ -233,5 +234,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("PYTHONHASHSEED", "0")
     sys.exit(main())
