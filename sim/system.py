@@ -8,6 +8,7 @@ and ``run`` advance the system with a named integrator in one compiled call.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable
 
 import numpy as np
@@ -26,6 +27,7 @@ from .kernels.layout import (
     M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    STEP_LIMIT,
     STEP_UNDERFLOW,
 )
 from .plane import Plane
@@ -55,9 +57,13 @@ def _method_code(method: str) -> int:
 
 
 def _check_dt(dt: float) -> float:
-    if not (isinstance(dt, (int, float)) and 0.0 < dt < math.inf):
+    if type(dt) is not float:  # the common case stays a single type check
+        if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
+            raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+        dt = float(dt)
+    if not 0.0 < dt < math.inf:
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
-    return float(dt)
+    return dt
 
 
 class ParticleSystem:
@@ -211,7 +217,8 @@ class ParticleSystem:
         self.packed()
         dy = np.empty(self.state_dim)
         shape = (self.n, 2, self.dim)
-        kint.deriv(tt, yy.reshape(shape), dy.reshape(shape), 0.0, *self._args)
+        Y = yy.reshape(shape)
+        kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, *self._args)
         return dy
 
     # -- integration -----------------------------------------------------------------------
@@ -226,18 +233,19 @@ class ParticleSystem:
         return stable_dt_from(scene.pp, scene.sp_ij, scene.sp_par, self.dim, method)
 
     def step(self, dt: float, method: str = "rk4", *, substeps: int | str = 1,
-             rtol: float = 1e-6, atol: float = 1e-9) -> None:
+             rtol: float = 1e-6, atol: float = 1e-9, max_steps: int = 1_000_000) -> None:
         """Advance by ``dt`` seconds in place; collisions are applied after every (sub)step.
 
         :param substeps: split the step into this many equal steps, or ``"auto"`` for the fewest
             that keep an explicit method within ``0.9 * stable_dt(method)``.
         :param rtol: relative tolerance of ``"rk45"`` (which takes as many steps as it needs).
         :param atol: absolute tolerance of ``"rk45"``.
+        :param max_steps: most steps ``"rk45"`` may attempt in this call before it raises.
         """
         dt = _check_dt(dt)
         code = _method_code(method)
         if code == M_RK45:
-            self._advance_adaptive(self.t + dt, dt, rtol, atol)
+            self._advance_adaptive(self.t + dt, dt, rtol, atol, max_steps)
         elif substeps == 1:
             self._advance(dt, 1, code, method)
         else:
@@ -245,12 +253,13 @@ class ParticleSystem:
             self._advance(dt / k, k, code, method)
 
     def run(self, duration: float, dt: float, method: str = "rk4", *, substeps: int | str = 1,
-            rtol: float = 1e-6, atol: float = 1e-9) -> None:
+            rtol: float = 1e-6, atol: float = 1e-9, max_steps: int = 1_000_000) -> None:
         """Advance by ``duration`` seconds in steps of ``dt`` (the last one shortened so the run
         ends exactly at ``t + duration``), the whole loop in one compiled call.
 
         For ``"rk45"`` ``dt`` is the first and the largest step; ``last_run_stats`` then counts
-        accepted and rejected steps and derivative evaluations. ``substeps`` as in ``step``.
+        accepted and rejected steps and derivative evaluations. ``substeps``, ``rtol``,
+        ``atol`` and ``max_steps`` as in ``step``.
         """
         dt = _check_dt(dt)
         duration = ck.real("duration", duration)
@@ -259,7 +268,7 @@ class ParticleSystem:
         code = _method_code(method)
         t_end = self.t + duration
         if code == M_RK45:
-            self._advance_adaptive(t_end, dt, rtol, atol)
+            self._advance_adaptive(t_end, dt, rtol, atol, max_steps)
             return
         k = 1 if substeps == 1 else self._substeps(dt, method, substeps)
         h = dt / k
@@ -292,18 +301,30 @@ class ParticleSystem:
         if status:
             self._diverged(method, dt)
 
-    def _advance_adaptive(self, t_end: float, dt: float, rtol: float, atol: float) -> None:
+    def _advance_adaptive(self, t_end: float, dt: float, rtol: float, atol: float,
+                          max_steps: int) -> None:
         rtol = ck.positive("rtol", rtol)
         atol = ck.positive("atol", atol)
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
+                or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         self.packed()
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
         status, t, h_next = kadapt.advance_adaptive(self._Y, self.t, t_end, h, dt, rtol, atol,
-                                                    *self._args, self.max_abs, stats)
+                                                    *self._args, self.max_abs, stats,
+                                                    int(max_steps))
         self.t = t
         self._h_adaptive = h_next
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
                                "nfev": int(stats[2])}
+        if status == STEP_LIMIT:
+            raise DivergenceError(
+                f"rk45 took its max_steps={max_steps} steps and reached only t={t:.6g} s of "
+                f"{t_end:.6g} s (last step {h_next:.3g} s, rtol={rtol:g}, atol={atol:g}): the "
+                "scene is stiff or discontinuous here. Use method='implicit_euler', looser "
+                "tolerances or a larger max_steps.",
+                t=t, method="rk45", dt=h_next, bound="step limit")
         if status == STEP_UNDERFLOW:
             raise DivergenceError(
                 f"rk45's step size fell below round-off ({h_next:.3g} s) at t={t:.6g} s with "

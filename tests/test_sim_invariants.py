@@ -202,8 +202,10 @@ def test_random_scenes_never_produce_nan(case: tuple[sim.ParticleSystem, str, fl
     ps, method, dt, nsteps = case
     assert np.isfinite(ps.deriv()).all()
     before = ps.get_state()
+    # a random scene can be too stiff or discontinuous for rk45: keep its step budget small
+    budget = {"max_steps": 20_000} if method in sim.ADAPTIVE_METHODS else {}
     try:
-        ps.run(nsteps * dt, dt, method)
+        ps.run(nsteps * dt, dt, method, **budget)
     except sim.DivergenceError as err:
         assert err.method == method
         assert_finite_state(ps)
@@ -213,6 +215,8 @@ def test_random_scenes_never_produce_nan(case: tuple[sim.ParticleSystem, str, fl
     pinned = ~np.isfinite(ps.m)
     # pinned particles keep moving at their own constant velocity, nothing else
     Y0 = before.reshape(ps.n, 2, ps.dim)
+    # round-off accumulates over the steps taken (rk45 may take many more than nsteps)
+    steps = ps.last_run_stats["accepted"] if method in sim.ADAPTIVE_METHODS else nsteps + 1
     np.testing.assert_allclose(ps.x[pinned], Y0[pinned, 0] + Y0[pinned, 1] * ps.t,
-                               rtol=1e-12, atol=1e-10)  # round-off of <= 40 steps
+                               rtol=max(1e-12, 1e-15 * steps), atol=1e-10)
     np.testing.assert_array_equal(ps.v[pinned], Y0[pinned, 1])

@@ -202,3 +202,14 @@ def test_rk45_chained_runs_end_exactly() -> None:
         t_end = ps.t + duration
         ps.run(duration, 1e-2, "rk45", rtol=1e-8, atol=1e-10)
         assert ps.t == t_end
+
+
+def test_rk45_step_limit_raises_clear_error() -> None:
+    ps = spring(1e8)  # omega = 1e4: rk45 needs ~1e4 steps per second of simulated time
+    ps.x = [[0.0, 0.0], [1.0, 0.0]]
+    with pytest.raises(sim.DivergenceError, match="max_steps=100") as info:
+        ps.run(10.0, 1e-2, "rk45", max_steps=100)
+    assert info.value.bound == "step limit"
+    assert 0.0 < ps.t < 10.0 and np.isfinite(ps.get_state()).all()
+    with pytest.raises(ValueError, match="max_steps"):
+        ps.run(1.0, 1e-2, "rk45", max_steps=0)

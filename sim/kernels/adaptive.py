@@ -9,13 +9,13 @@ derivative is re-evaluated, since the collision changed the state).
 
 import math
 
-from numba import njit
-
 from .contact import collide
 from .integrate import _bounded, _copy, deriv
+from .jit import kernel
 from .layout import (
     DIVERGED,
     OK,
+    STEP_LIMIT,
     STEP_UNDERFLOW,
     W_K1,
     W_K2,
@@ -41,7 +41,7 @@ E1, E3, E4, E5, E6, E7 = (71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 2
                           -1 / 40)
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _combine(out, Y, h, c1, K1, c2, K2, c3, K3, c4, K4, c5, K5):
     """out = Y + h (c1 K1 + ... + c5 K5)."""
     n, _, d = Y.shape
@@ -53,7 +53,7 @@ def _combine(out, Y, h, c1, K1, c2, K2, c3, K3, c4, K4, c5, K5):
                                                  + c5 * K5[i, c, a])
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _error_norm(Y, Ynew, h, K1, K3, K4, K5, K6, K7, rtol, atol):
     n, _, d = Y.shape
     acc = 0.0
@@ -67,14 +67,18 @@ def _error_norm(Y, Ynew, h, K1, K3, K4, K5, K6, K7, rtol, atol):
     return math.sqrt(acc / (2 * n * d))
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ctrl, sp_ij,
-                     sp_par, vort, planes, work, fxv, max_abs, stats):
+                     sp_par, vort, planes, work, fxv, max_abs, stats, max_steps):
     """Integrate from t0 to t_end starting with step h; returns (status, t reached, next h).
 
     ``stats`` (int64, 3) accumulates accepted steps, rejected steps, derivative evaluations.
-    On divergence or step-size underflow ``Y`` holds the last accepted state.
+    After ``max_steps`` attempted steps it stops with ``STEP_LIMIT``. On divergence, step-size
+    underflow or the step limit ``Y`` holds the last accepted state.
     """
+    size = Y.size
+    y = Y.reshape(size)
+    Wf = work.reshape((work.shape[0], size))
     Y0 = work[W_Y0]
     K1 = work[W_K1]
     K2 = work[W_K2]
@@ -86,31 +90,35 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
     T = work[W_TMP]
     Yn = work[W_YNEW]
     t = t0
-    deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+    deriv(t, Y, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
     stats[2] += 1
     rejected_last = False
+    attempts = 0
     while t < t_end:
+        if attempts >= max_steps:
+            return STEP_LIMIT, t, h
+        attempts += 1
         last = t + h * (1.0 + 1e-9) >= t_end  # no sliver of a step left over by round-off
         hs = t_end - t if last else h
         if hs <= 1e-14 * max(1.0, abs(t)):
             return STEP_UNDERFLOW, t, h
         _combine(T, Y, hs, A21, K1, 0.0, K1, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv(t + C2 * hs, T, K2, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + C2 * hs, T, Y, K2, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _combine(T, Y, hs, A31, K1, A32, K2, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv(t + C3 * hs, T, K3, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + C3 * hs, T, Y, K3, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _combine(T, Y, hs, A41, K1, A42, K2, A43, K3, 0.0, K1, 0.0, K1)
-        deriv(t + C4 * hs, T, K4, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + C4 * hs, T, Y, K4, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _combine(T, Y, hs, A51, K1, A52, K2, A53, K3, A54, K4, 0.0, K1)
-        deriv(t + C5 * hs, T, K5, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + C5 * hs, T, Y, K5, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _combine(T, Y, hs, A61, K1, A62, K2, A63, K3, A64, K4, A65, K5)
-        deriv(t + hs, T, K6, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + hs, T, Y, K6, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _combine(Yn, Y, hs, B1, K1, B3, K3, B4, K4, B5, K5, B6, K6)
-        deriv(t + hs, Yn, K7, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t + hs, Yn, Y, K7, hs, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         stats[2] += 6
         err = _error_norm(Y, Yn, hs, K1, K3, K4, K5, K6, K7, rtol, atol)
@@ -121,13 +129,13 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
             rejected_last = True
             continue
         stats[0] += 1
-        _copy(Y0, Y)
-        _copy(Y, Yn)
+        _copy(Wf[W_Y0], y)
+        _copy(y, Wf[W_YNEW])
         t = t_end if last else t + hs
         if planes.shape[0] > 0:
-            collide(pp, Y, Y0, planes, fxv[0])
-        if not _bounded(Y, max_abs):
-            _copy(Y, Y0)
+            collide(pp, Y, Y0, planes, fxv[0], hs)
+        if not _bounded(y, max_abs):
+            _copy(y, Wf[W_Y0])
             return DIVERGED, t - hs, hs
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
         if rejected_last:
@@ -136,8 +144,8 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
         if not last or hs >= h:
             h = min(h_max, hs * fac)
         if planes.shape[0] > 0:
-            deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+            deriv(t, Y, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
             stats[2] += 1
         else:
-            _copy(K1, K7)
+            _copy(Wf[W_K1], Wf[W_K7])
     return OK, t, h

@@ -5,14 +5,13 @@ A plane is a point P and a unit normal N; the free side is (x - P) . N > 0.
 
 import math
 
-from numba import njit
-
+from .jit import inline_kernel, kernel
 from .layout import PL_EPS, PL_KF, PL_KR, PL_N, PL_P, PL_REST, PP_M, PP_MINV
 
 STICK_FRACTION = 1e-3  # a contact slides when |v_t| > STICK_FRACTION * rest speed
 
 
-@njit(cache=True, _nrt=False)
+@inline_kernel
 def _dist_vn(Y, i, planes, p, d):
     dist = 0.0
     vn = 0.0
@@ -23,73 +22,80 @@ def _dist_vn(Y, i, planes, p, d):
     return dist, vn
 
 
-@njit(cache=True, _nrt=False)
-def add_contact(pp, Y, planes, h, f):
-    """Constraint and friction forces of resting contact, added after every other force.
+@inline_kernel
+def contact_force(pp, Y, Yc, planes, h, f, i):
+    """Add to ``f[i]`` the constraint and friction forces of particle i's resting contacts.
 
-    A free particle is in contact when |(x - P) . N| < eps and |v . N| < rest speed. If the
+    Called after every other force is in ``f``. Particle i is in contact with a plane when, in
+    the step's starting state ``Yc``, |(x - P) . N| < eps and |v . N| < rest speed. If the
     accumulated force F pushes into the plane (F . N < 0) the plane cancels that normal component
-    (F_c = -(N . F) N) and friction of magnitude kf (-N . F) opposes the tangential velocity. The
-    friction is capped at m |v_t| / h so that over a step of length h it can stop a sliding
+    (F_c = -(N . F) N) and friction of magnitude kf (-N . F) opposes the tangential velocity.
+    The friction is capped at m |v_t| / h so that over a step of length h it can stop a sliding
     particle but never reverse it (h = 0 means no cap). A particle at rest along the plane stays
     at rest while |F_T| <= kf (-N . F) (static friction).
     """
-    n, d = f.shape
+    if pp[i, PP_MINV] == 0.0:
+        return
+    d = f.shape[1]
     for p in range(planes.shape[0]):
-        eps = planes[p, PL_EPS]
         vrest = planes[p, PL_REST]
+        dist, vn = _dist_vn(Yc, i, planes, p, d)
+        if abs(dist) >= planes[p, PL_EPS] or abs(vn) >= vrest:
+            continue
+        vn = 0.0
+        for a in range(d):
+            vn += Y[i, 1, a] * planes[p, PL_N + a]
+        fn = 0.0
+        for a in range(d):
+            fn += f[i, a] * planes[p, PL_N + a]
+        if fn >= 0.0:
+            continue
+        for a in range(d):
+            f[i, a] -= fn * planes[p, PL_N + a]
         kf = planes[p, PL_KF]
-        for i in range(n):
-            if pp[i, PP_MINV] == 0.0:
-                continue
-            dist, vn = _dist_vn(Y, i, planes, p, d)
-            if abs(dist) >= eps or abs(vn) >= vrest:
-                continue
-            fn = 0.0
+        if kf == 0.0:
+            continue
+        fmax = -kf * fn
+        vt2 = 0.0
+        for a in range(d):
+            vta = Y[i, 1, a] - vn * planes[p, PL_N + a]
+            vt2 += vta * vta
+        vt = math.sqrt(vt2)
+        if vt > STICK_FRACTION * vrest:
+            mag = fmax
+            if h > 0.0:
+                mag = min(fmax, pp[i, PP_M] * vt / h)
             for a in range(d):
-                fn += f[i, a] * planes[p, PL_N + a]
-            if fn >= 0.0:
-                continue
+                f[i, a] -= mag * (Y[i, 1, a] - vn * planes[p, PL_N + a]) / vt
+        else:
+            ft2 = 0.0
             for a in range(d):
-                f[i, a] -= fn * planes[p, PL_N + a]
-            if kf == 0.0:
-                continue
-            fmax = -kf * fn
-            vt2 = 0.0
+                ft2 += f[i, a] * f[i, a]
+            ft = math.sqrt(ft2)
+            scale = 1.0 if ft <= fmax else fmax / ft
             for a in range(d):
-                vta = Y[i, 1, a] - vn * planes[p, PL_N + a]
-                vt2 += vta * vta
-            vt = math.sqrt(vt2)
-            if vt > STICK_FRACTION * vrest:
-                mag = fmax
-                if h > 0.0:
-                    mag = min(fmax, pp[i, PP_M] * vt / h)
-                for a in range(d):
-                    f[i, a] -= mag * (Y[i, 1, a] - vn * planes[p, PL_N + a]) / vt
-            else:
-                ft2 = 0.0
-                for a in range(d):
-                    ft2 += f[i, a] * f[i, a]
-                ft = math.sqrt(ft2)
-                scale = 1.0 if ft <= fmax else fmax / ft
-                for a in range(d):
-                    f[i, a] -= scale * f[i, a]
+                f[i, a] -= scale * f[i, a]
 
 
-@njit(cache=True, _nrt=False)
-def collide(pp, Y, Y0, planes, f):
-    """Collision response after a step; ``Y0`` is the state at the start of the step and ``f``
-    the force (N) of the step's last derivative evaluation.
+@kernel
+def collide(pp, Y, Y0, planes, f, h):
+    """Collision response after a step of length ``h``; ``Y0`` is the state at the start of the
+    step and ``f`` the force (N) of the step's last derivative evaluation.
 
     A free particle within eps of a plane and heading in is moved to the surface and its
-    velocity becomes V_T - kr V_N (a rebound slower than the rest speed is set to 0, so bounces
-    settle into resting contact). A particle found behind a plane (it tunnelled in one step) is
-    projected back to the surface, and reflected if still heading in. Moving a particle up by
-    the depth D against a normal force would create energy, so the incoming normal speed is first
-    reduced to sqrt(V_N^2 + 2 (f . N / m) D): with kr = 1 a bounce then conserves energy.
+    velocity becomes V_T - kr V_N. A rebound slower than the rest speed plus 2 a h, with a the
+    acceleration pushing it back into the plane, is set to 0: its flight would last under four
+    steps, too short for the step to resolve (and an explicit method's energy error could
+    otherwise sustain it forever), so bounces settle into resting contact.
+
+    A particle found behind a plane (it tunnelled in one step) is projected back to the surface,
+    and reflected if still heading in. Moving a particle up by the depth D against a normal
+    force would create energy, so the incoming normal speed is first reduced to
+    sqrt(V_N^2 + 2 (f . N / m) D): with kr = 1 a bounce then conserves energy.
+
     A particle in resting contact on a plane with friction whose tangential velocity reversed
     during the step, or fell below the stick speed (4 STICK_FRACTION * rest speed, above the
-    speed at which ``add_contact`` switches to static friction), stops sliding: its tangential
+    speed at which ``contact_force`` switches to static friction), stops sliding: its tangential
     velocity is set to 0.
     """
     n = Y.shape[0]
@@ -106,14 +112,15 @@ def collide(pp, Y, Y0, planes, f):
             if dist >= eps:
                 continue
             if vn < 0.0:
+                an = 0.0  # normal acceleration from the forces
+                for a in range(d):
+                    an += f[i, a] * planes[p, PL_N + a]
+                an *= pp[i, PP_MINV]
                 vin2 = vn * vn
                 if dist < 0.0:
-                    fn = 0.0
-                    for a in range(d):
-                        fn += f[i, a] * planes[p, PL_N + a]
-                    vin2 = max(0.0, vin2 - 2.0 * fn * pp[i, PP_MINV] * dist)
+                    vin2 = max(0.0, vin2 - 2.0 * an * dist)
                 vnew = kr * math.sqrt(vin2)
-                if vnew < vrest:
+                if vnew < vrest + 2.0 * max(0.0, -an) * h:
                     vnew = 0.0
                 for a in range(d):
                     na = planes[p, PL_N + a]

@@ -6,9 +6,12 @@ Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]
 
 import math
 
-from numba import njit
-
+from .jit import kernel
 from .layout import (
+    F_CONTROL,
+    F_DRAG,
+    F_GRAVITY,
+    F_MAGNETIC,
     PP_DRAG,
     PP_M,
     PP_MINV,
@@ -25,28 +28,32 @@ from .layout import (
 )
 
 
-@njit(cache=True, _nrt=False)
-def add_gravity(pp, g, f):
-    """f_i += m_i g for every free particle."""
+@kernel
+def set_particle_forces(pp, g, flags, ctrl, Y, f):
+    """Set ``f`` to the forces that act on each particle alone (one pass; a force whose flag is
+    0 costs nothing): gravity m g (free particles), drag -k v, Lorentz q v x B (``pp`` holds
+    q B; in 2-D B is the out-of-plane scalar) and the control force u."""
     n, d = f.shape
+    grav = flags[F_GRAVITY] != 0
+    drag = flags[F_DRAG] != 0
+    control = flags[F_CONTROL] != 0
     for i in range(n):
-        if pp[i, PP_MINV] > 0.0:
-            m = pp[i, PP_M]
-            for a in range(d):
-                f[i, a] += m * g[a]
-
-
-@njit(cache=True, _nrt=False)
-def add_drag(pp, Y, f):
-    """Viscous drag f_i += -k_i v_i."""
-    n, d = f.shape
-    for i in range(n):
+        m = pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
         k = pp[i, PP_DRAG]
         for a in range(d):
-            f[i, a] -= k * Y[i, 1, a]
+            fa = 0.0
+            if grav:
+                fa += m * g[a]
+            if drag:
+                fa -= k * Y[i, 1, a]
+            if control:
+                fa += ctrl[i, a]
+            f[i, a] = fa
+    if flags[F_MAGNETIC] != 0:
+        add_magnetic(pp, Y, f)
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def add_magnetic(pp, Y, f):
     """Lorentz force f_i += q_i v_i x B (pp holds q*B); in 2-D B is the out-of-plane scalar."""
     n, d = f.shape
@@ -68,16 +75,7 @@ def add_magnetic(pp, Y, f):
             f[i, 2] += vx * by - vy * bx
 
 
-@njit(cache=True, _nrt=False)
-def add_control(ctrl, f):
-    """f_i += u_i, the control force set from outside."""
-    n, d = f.shape
-    for i in range(n):
-        for a in range(d):
-            f[i, a] += ctrl[i, a]
-
-
-@njit(cache=True, _nrt=False)
+@kernel
 def add_springs(Y, sp_ij, sp_par, f):
     """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
 
@@ -108,7 +106,7 @@ def add_springs(Y, sp_ij, sp_par, f):
             f[j, a] -= fa
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def add_vortices(Y, vort, f):
     """Vortex and tornado fields (the seed's approximation, softened on the axis).
 
@@ -130,6 +128,8 @@ def add_vortices(Y, vort, f):
             rx = Y[i, 0, 0] - vort[k, VX_C]
             ry = Y[i, 0, 1] - vort[k, VX_C + 1]
             if d == 2:
+                if rx == 0.0 and ry == 0.0:
+                    continue  # on the axis: no swirl (and no 0 * inf)
                 rc = math.sqrt(rx * rx + ry * ry + core2)
                 s = mag / rc ** (tight + 1.0)
                 f[i, 0] -= s * ry
@@ -140,15 +140,16 @@ def add_vortices(Y, vort, f):
                 rx -= along * ax
                 ry -= along * ay
                 rz -= along * az
-                rc = math.sqrt(rx * rx + ry * ry + rz * rz + core2)
-                s = mag / rc ** (tight + 1.0)
+                r2 = rx * rx + ry * ry + rz * rz
+                rc = math.sqrt(r2 + core2)
+                s = mag / rc ** (tight + 1.0) if r2 > 0.0 else 0.0
                 p = pull / rc
                 f[i, 0] += s * (ay * rz - az * ry) + p * ax
                 f[i, 1] += s * (az * rx - ax * rz) + p * ay
                 f[i, 2] += s * (ax * ry - ay * rx) + p * az
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def copy_xv(Y, fxv):
     """Copy positions and velocities into ``fxv[1]`` and ``fxv[2]``, contiguous ``(n, d)``."""
     n = Y.shape[0]

@@ -16,15 +16,14 @@ user fields and contact forces enter explicitly through f0.
 
 import math
 
-from numba import njit
-
+from .jit import kernel
 from .layout import PP_DRAG, PP_M, PP_MINV, SP_KD, SP_KS, SP_REST, W_K1, W_K2, W_K3, W_K4, W_TMP
 
 CG_RTOL = 1e-10  # relative residual at which CG stops
 CG_MIN_ITER = 50
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _spring_blocks(Y, s, sp_ij, sp_par, d, out_u):
     """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping."""
     i = sp_ij[s, 0]
@@ -47,7 +46,7 @@ def _spring_blocks(Y, s, sp_ij, sp_par, d, out_u):
     return ks, ks * trans, kd
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
     """out = A P with A = M - h dF/dv - h^2 dF/dx, rows of pinned particles zeroed."""
     n, d = P.shape
@@ -80,7 +79,7 @@ def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
                 out[j, a] -= val
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _stiffness_times(Y, sp_ij, sp_par, V, out, u):
     """out += dF/dx V (springs only)."""
     d = V.shape[1]
@@ -100,7 +99,7 @@ def _stiffness_times(Y, sp_ij, sp_par, V, out, u):
             out[j, a] -= val
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
     """Jacobi preconditioner: the diagonal of A (1 on pinned rows)."""
     n, d = diag.shape
@@ -118,7 +117,7 @@ def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
                     diag[e, a] += val
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def _dot(A, B):
     n, d = A.shape
     s = 0.0
@@ -128,7 +127,7 @@ def _dot(A, B):
     return s
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
     """One backward-Euler step, given the force f0 at ``Y`` already in ``fxv[0]``.
 

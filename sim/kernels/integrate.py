@@ -10,26 +10,13 @@ Every kernel takes the packed scene described in :mod:`sim.kernels.layout`, plus
 address of a user force field (0 for none, see :mod:`sim.kernels.field`).
 """
 
-from numba import njit
-
-from .contact import add_contact, collide
+from .contact import collide, contact_force
 from .field import call_field
-from .forces import (
-    add_control,
-    add_drag,
-    add_gravity,
-    add_magnetic,
-    add_springs,
-    add_vortices,
-    copy_xv,
-)
+from .forces import add_springs, add_vortices, copy_xv, set_particle_forces
 from .implicit import implicit_euler_step
+from .jit import kernel
 from .layout import (
     DIVERGED,
-    F_CONTROL,
-    F_DRAG,
-    F_GRAVITY,
-    F_MAGNETIC,
     M_EULER,
     M_IMPLICIT_EULER,
     M_MIDPOINT,
@@ -47,24 +34,19 @@ from .layout import (
 )
 
 
-@njit(cache=True, _nrt=False)
-def deriv(t, Y, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv):
+@kernel
+def deriv(t, Y, Yc, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv):
     """Write dY/dt = [v, f/m] at state ``Y`` ``(n, 2, d)`` and time ``t`` into ``D``.
 
-    ``h`` is the step length the derivative serves (it caps friction, see ``add_contact``);
+    ``Yc`` is the state at the start of the step, which decides the resting contacts: the contact
+    set is frozen over a step, so every stage sees the same smooth right-hand side (an adaptive
+    method would otherwise chatter on particles at the edge of a contact band).
+    ``h`` is the step length the derivative serves (it caps friction, see ``contact_force``);
     ``fxv`` ``(3, n, d)`` holds the force accumulator and the contiguous x, v a user field sees.
     """
     n, d = ctrl.shape
     f = fxv[0]
-    f[:] = 0.0
-    if flags[F_GRAVITY]:
-        add_gravity(pp, g, f)
-    if flags[F_DRAG]:
-        add_drag(pp, Y, f)
-    if flags[F_MAGNETIC]:
-        add_magnetic(pp, Y, f)
-    if flags[F_CONTROL]:
-        add_control(ctrl, f)
+    set_particle_forces(pp, g, flags, ctrl, Y, f)
     if sp_ij.shape[0] > 0:
         add_springs(Y, sp_ij, sp_par, f)
     if vort.shape[0] > 0:
@@ -72,112 +54,136 @@ def deriv(t, Y, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, wo
     if field != 0:
         copy_xv(Y, fxv)
         call_field(field, t, fxv[1], fxv[2], f)
-    if planes.shape[0] > 0:
-        add_contact(pp, Y, planes, h, f)
+    contacts = planes.shape[0] > 0
     for i in range(n):
+        if contacts:
+            contact_force(pp, Y, Yc, planes, h, f, i)
         minv = pp[i, PP_MINV]
         for a in range(d):
             D[i, 0, a] = Y[i, 1, a]
             D[i, 1, a] = f[i, a] * minv
 
 
-@njit(cache=True, _nrt=False)
-def _axpy(out, Y, h, K):
-    """out = Y + h K over the whole state."""
-    n, _, d = Y.shape
-    for i in range(n):
-        for c in range(2):
-            for a in range(d):
-                out[i, c, a] = Y[i, c, a] + h * K[i, c, a]
+@kernel
+def _axpy(out, y, h, k):
+    """out = y + h k on flat (1-D) views of states."""
+    for s in range(y.shape[0]):
+        out[s] = y[s] + h * k[s]
 
 
-@njit(cache=True, _nrt=False)
-def step_once(method, t, h, Y, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv):
+@kernel
+def step_once(method, t, h, Y, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+              fxv):
     """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``.
 
+    ``Wf`` is ``work`` seen flat, ``(WORK_ROWS, 2 n d)``, and row ``W_Y0`` of it holds ``Y``'s
+    values (the state at the start of the step): the combination loops run over flat rows.
     Returns 0, or -1 when the implicit solve broke down.
     """
     n, _, d = Y.shape
+    y = Wf[W_Y0]
+    Y0 = work[W_Y0]
     K1 = work[W_K1]
     K2 = work[W_K2]
     T = work[W_TMP]
+    k1 = Wf[W_K1]
+    k2 = Wf[W_K2]
+    tmp = Wf[W_TMP]
     if method == M_EULER:
-        deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        _axpy(Y, Y, h, K1)
+        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        _to_state(Y, y, h, k1)
     elif method == M_SYMPLECTIC_EULER:
         # v' = v + h a(x, v, t); x' = x + h v'
-        deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
         for i in range(n):
             for a in range(d):
                 Y[i, 1, a] += h * K1[i, 1, a]
                 Y[i, 0, a] += h * Y[i, 1, a]
     elif method == M_MIDPOINT:
-        deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        _axpy(T, Y, 0.5 * h, K1)
-        deriv(t + 0.5 * h, T, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        _axpy(tmp, y, 0.5 * h, k1)
+        deriv(t + 0.5 * h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(Y, Y, h, K2)
+        _to_state(Y, y, h, k2)
     elif method == M_RK4:
         K3 = work[W_K3]
         K4 = work[W_K4]
-        deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        _axpy(T, Y, 0.5 * h, K1)
-        deriv(t + 0.5 * h, T, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        _axpy(tmp, y, 0.5 * h, k1)
+        deriv(t + 0.5 * h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(T, Y, 0.5 * h, K2)
-        deriv(t + 0.5 * h, T, K3, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        _axpy(tmp, y, 0.5 * h, k2)
+        deriv(t + 0.5 * h, T, Y0, K3, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(T, Y, h, K3)
-        deriv(t + h, T, K4, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        c = h / 6.0
-        for i in range(n):
-            for k in range(2):
-                for a in range(d):
-                    Y[i, k, a] += c * (K1[i, k, a] + 2.0 * K2[i, k, a] + 2.0 * K3[i, k, a]
-                                       + K4[i, k, a])
+        _axpy(tmp, y, h, Wf[W_K3])
+        deriv(t + h, T, Y0, K4, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+              fxv)
+        _rk4_combine(Y, y, h, k1, k2, Wf[W_K3], Wf[W_K4])
     elif method == M_VERLET:
         # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-        deriv(t, Y, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
         hh = 0.5 * h * h
         for i in range(n):
             for a in range(d):
                 T[i, 0, a] = Y[i, 0, a] + h * Y[i, 1, a] + hh * K1[i, 1, a]
                 T[i, 1, a] = Y[i, 1, a] + h * K1[i, 1, a]
-        deriv(t + h, T, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t + h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+              fxv)
         for i in range(n):
             for a in range(d):
                 Y[i, 0, a] = T[i, 0, a]
                 Y[i, 1, a] += 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
     elif method == M_IMPLICIT_EULER:
         # the derivative leaves f0 in fxv[0]; its output D is scratch (work[W_K4])
-        deriv(t, Y, work[W_K4], h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+        deriv(t, Y, Y0, work[W_K4], h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
               fxv)
         if implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, fxv[1, 0]) < 0:
             return -1
     return 0
 
 
-@njit(cache=True, _nrt=False)
-def _copy(dst, src):
-    n, _, d = src.shape
-    for i in range(n):
-        for c in range(2):
-            for a in range(d):
-                dst[i, c, a] = src[i, c, a]
-
-
-@njit(cache=True, _nrt=False)
-def _bounded(Y, max_abs):
+@kernel
+def _to_state(Y, y0, h, k):
+    """Y = y0 + h k, with ``Y`` 3-D and ``y0``, ``k`` flat."""
     n, _, d = Y.shape
+    s = 0
     for i in range(n):
         for c in range(2):
             for a in range(d):
-                if not abs(Y[i, c, a]) <= max_abs:  # also catches NaN
-                    return False
+                Y[i, c, a] = y0[s] + h * k[s]
+                s += 1
+
+
+@kernel
+def _rk4_combine(Y, y0, h, k1, k2, k3, k4):
+    """Y = y0 + h (k1 + 2 k2 + 2 k3 + k4) / 6, with ``Y`` 3-D and the rest flat."""
+    n, _, d = Y.shape
+    c = h / 6.0
+    s = 0
+    for i in range(n):
+        for j in range(2):
+            for a in range(d):
+                Y[i, j, a] = y0[s] + c * (k1[s] + 2.0 * k2[s] + 2.0 * k3[s] + k4[s])
+                s += 1
+
+
+@kernel
+def _copy(dst, src):
+    """dst = src on flat views."""
+    for s in range(src.shape[0]):
+        dst[s] = src[s]
+
+
+@kernel
+def _bounded(y, max_abs):
+    """Whether every entry of the flat state ``y`` is finite and at most ``max_abs``."""
+    for s in range(y.shape[0]):
+        if not abs(y[s]) <= max_abs:  # also catches NaN
+            return False
     return True
 
 
-@njit(cache=True, _nrt=False)
+@kernel
 def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
             work, fxv, max_abs):
     """Run ``nsteps`` steps of length ``dt`` from time ``t0``; returns (status, steps done).
@@ -185,15 +191,19 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     ``field`` is the address of a user force field, 0 for none. On divergence ``Y`` holds the last
     finite state and the step count excludes the bad step.
     """
+    size = Y.size
+    y = Y.reshape(size)
+    Wf = work.reshape((work.shape[0], size))
+    y0 = Wf[W_Y0]
     Y0 = work[W_Y0]
     for k in range(nsteps):
-        _copy(Y0, Y)
-        failed = step_once(method, t0 + k * dt, dt, Y, field, pp, g, flags, ctrl, sp_ij, sp_par,
-                           vort, planes, work, fxv)
+        _copy(y0, y)
+        failed = step_once(method, t0 + k * dt, dt, Y, Wf, field, pp, g, flags, ctrl, sp_ij,
+                           sp_par, vort, planes, work, fxv)
         if planes.shape[0] > 0:
-            collide(pp, Y, Y0, planes, fxv[0])
-        if failed or not _bounded(Y, max_abs):
-            _copy(Y, Y0)
+            collide(pp, Y, Y0, planes, fxv[0], dt)
+        if failed or not _bounded(y, max_abs):
+            _copy(y, y0)
             return DIVERGED, k
     return OK, nsteps
 

@@ -14,8 +14,8 @@ A scene is packed into a handful of plain arrays so that one compiled call advan
 - ``work``   ``(WORK_ROWS, n, 2, d)`` scratch states owned by the system (no allocation per step).
 - ``fxv``    ``(3, n, d)`` force accumulator, then contiguous copies of x and v for a user field.
 
-numba freezes these integers into the compiled kernels and keys its on-disk cache by each kernel's
-own file, so after changing a value here delete the ``__pycache__`` folders under ``sim/kernels``.
+numba freezes these integers into the compiled kernels; ``sim.kernels._cache`` drops the cached
+kernels whenever any file here changes.
 """
 
 # per-particle columns of ``pp``
@@ -82,3 +82,4 @@ M_RK45 = 6  # adaptive: run by advance_adaptive, not step_once
 OK = 0
 DIVERGED = 1
 STEP_UNDERFLOW = 2
+STEP_LIMIT = 3
