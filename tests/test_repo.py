@@ -29,3 +29,8 @@ def test_api_tour_runs_and_is_right() -> None:
     ctrl = scope["ctrl"]
     np.testing.assert_allclose(free.x, [[1.0, 0.0]], atol=1e-9)  # type: ignore[attr-defined]
     np.testing.assert_allclose(ctrl.x, [[0.5, 0.0]], atol=1e-12)  # type: ignore[attr-defined]
+
+
+def test_every_other_python_example_runs() -> None:
+    for block in _blocks("python")[1:]:
+        exec(compile(block, "README.md", "exec"), {})
