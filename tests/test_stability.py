@@ -213,3 +213,11 @@ def test_rk45_step_limit_raises_clear_error() -> None:
     assert 0.0 < ps.t < 10.0 and np.isfinite(ps.get_state()).all()
     with pytest.raises(ValueError, match="max_steps"):
         ps.run(1.0, 1e-2, "rk45", max_steps=0)
+
+
+def test_report_bisection_agrees_with_estimate() -> None:
+    case = next(c for c in suite.cases() if c.name == "stiff spring ks=1e+04")
+    for method in ("symplectic_euler", "rk4", "verlet"):
+        found = suite.largest_stable_dt(case, method, iters=10)
+        assert 0.5 <= found / case.build().stable_dt(method) <= 2.0, method
+    assert suite.largest_stable_dt(case, "implicit_euler", iters=4) == 1.0

@@ -2,8 +2,9 @@
 
 Every case runs with every method at the case's step and records the outcome: ``stable``,
 ``diverged`` (raised ``DivergenceError``), ``wrong`` (finite but physically wrong, reason given) or
-``error`` (refused, e.g. unstable-at-any-dt with substeps), the energy growth (E_end - E0) / |E0|,
-and the largest stable step found by bisection next to ``ps.stable_dt`` (the estimate). Prints a
+``NaN`` (a non-finite state without an error: never expected), and the energy growth
+(E_end - E0) / |E0|. Beside it: the largest step that stays bounded (see ``bounded``) found by
+bisection, and ``ps.stable_dt`` (the estimate). Prints a
 table (cases as rows, methods as columns) and writes ``stability.csv`` and ``stability.png``.
 """
 
@@ -33,6 +34,7 @@ class Case:
     duration: float
     check: Callable[[sim.ParticleSystem, float], str | None]
     conservative: bool = False  # energy must not grow beyond round-off
+    bisect: bool = True  # False where energy says nothing about stability (a driven scene)
 
 
 def _spring(ks: float, kd: float = 0.0, m: tuple[float, float] = (np.inf, 1.0),
@@ -181,7 +183,7 @@ def cases(quick: bool = False) -> list[Case]:
         out.append(Case(f"mass ratio {r:.0e}", _mass_ratio(r), 1e-3, 1.0, _energy_ok,
                         conservative=True))
     out.append(Case("coincident + zero rest", _coincident, 1e-3, 1.0, _energy_ok))
-    out.append(Case("particle on vortex axis", _vortex_axis, 1e-3, 1.0, _finite))
+    out.append(Case("particle on vortex axis", _vortex_axis, 1e-3, 1.0, _finite, bisect=False))
     out.append(Case("impact 1000 m/s", lambda: _ball(-1000.0), 1e-3, 0.5, _above_floor))
     out.append(Case("resting contact 1000 steps", lambda: _ball(0.0, h0=0.0, friction=0.5),
                     1e-3, 1.0, _at_rest))
@@ -216,16 +218,34 @@ def run_case(case: Case, method: str, dt: float | None = None) -> dict[str, obje
     return {"outcome": "wrong" if reason else "stable", "growth": growth, "reason": reason or ""}
 
 
-def largest_stable_dt(case: Case, method: str, lo: float = 1e-7, hi: float = 1.0,
+def bounded(case: Case, method: str, dt: float, steps: int = 2000) -> bool:
+    """Whether ``case`` at step ``dt`` stays finite, raises no ``DivergenceError`` and its energy
+    stays below E0 + 10 |E0| over ``steps`` steps (or its duration, if shorter).
+
+    The margin admits the bounded energy oscillation of the symplectic methods near their limit
+    (a factor up to 1 / (1 - h^2 omega^2 / 4)); exponential growth crosses it quickly.
+    """
+    ps = case.build()
+    e0 = sim.total_energy(ps)
+    try:
+        ps.run(min(case.duration, steps * dt), dt, method)
+    except sim.DivergenceError:
+        return False
+    finite = bool(np.isfinite(ps.get_state()).all())
+    return finite and sim.total_energy(ps) <= e0 + 10.0 * abs(e0) + 1e-12
+
+
+def largest_stable_dt(case: Case, method: str, lo: float = 1e-6, hi: float = 1.0,
                       iters: int = 14) -> float:
-    """Bisection (in log dt) for the largest step at which ``case`` stays stable and right."""
-    if run_case(case, method, hi)["outcome"] == "stable":
+    """Bisection (in log dt) for the largest step at which ``case`` stays ``bounded``; 0 when
+    even ``lo`` is not (explicit Euler on an undamped spring), ``hi`` when ``hi`` is."""
+    if bounded(case, method, hi):
         return hi
-    if run_case(case, method, lo)["outcome"] != "stable":
+    if not bounded(case, method, lo):
         return 0.0
     for _ in range(iters):
         mid = math.sqrt(lo * hi)
-        if run_case(case, method, mid)["outcome"] == "stable":
+        if bounded(case, method, mid):
             lo = mid
         else:
             hi = mid
@@ -250,8 +270,9 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for method in methods:
             res = run_case(case, method)
-            best = (math.nan if args.no_bisect or method in sim.ADAPTIVE_METHODS
-                    else largest_stable_dt(case, method, iters=8 if args.quick else 14))
+            skip = args.no_bisect or not case.bisect or method in sim.ADAPTIVE_METHODS
+            best = math.nan if skip else largest_stable_dt(case, method,
+                                                           iters=8 if args.quick else 14)
             est = case.build().stable_dt(method)
             rows.append({"case": case.name, "method": method, "dt": case.dt, **res,
                          "largest_stable_dt": best, "stable_dt_estimate": est})
