@@ -148,10 +148,8 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = spaces.Box(lo.astype(np.float32), (-lo).astype(np.float32),
                                             dtype=np.float32)
         self.view = view
-        system.packed()
-        self._scene0 = {name: arr.copy() for name, arr in zip(
-            SCENE_ARRAYS, (system._args[1], system._args[2], system._args[6], system._args[7],
-                           system._args[8]), strict=True)}
+        scene = system.packed()
+        self._scene0 = {name: getattr(scene, name).copy() for name in SCENE_ARRAYS}
         self._batch = BatchSystem.over(system)
         self._target = np.zeros((1, d))
         self._randomised = np.zeros(1, dtype=bool)

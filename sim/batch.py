@@ -51,7 +51,7 @@ class BatchSystem:
             raise ValueError(f"num must be an integer >= 1, got {num!r}")
         num = int(num)
         scene = template.packed()
-        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template._args
+        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template.kernel_args
 
         def rep(a: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(np.repeat(a[None], num, axis=0))
@@ -61,7 +61,7 @@ class BatchSystem:
         self.n = template.n
         self.dim = template.dim
         self.max_abs = template.max_abs
-        self.Y = rep(template._Y)
+        self.Y = rep(template.state_view)
         self.t = np.full(num, template.t)
         self.field = int(field)
         self.flags = flags.copy()
@@ -88,13 +88,13 @@ class BatchSystem:
         """A batch of one copy that *shares* ``ps``'s arrays: advancing it advances ``ps``."""
         self = cls.__new__(cls)
         ps.packed()
-        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = ps._args
+        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = ps.kernel_args
         self.template = ps
         self.num = 1
         self.n = ps.n
         self.dim = ps.dim
         self.max_abs = ps.max_abs
-        self.Y = ps._Y[None]
+        self.Y = ps.state_view[None]
         self.t = np.array([ps.t])
         self.field = int(field)
         self.flags = flags

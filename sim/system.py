@@ -153,6 +153,20 @@ class ParticleSystem:
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
         return self._scene
 
+    @property
+    def kernel_args(self) -> tuple:
+        """The scene as the kernels take it, after ``advance``'s state and step arguments:
+        ``(field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)`` (see
+        ``sim.kernels.layout``). The arrays are shared with the system, not copied."""
+        self.packed()
+        return self._args
+
+    @property
+    def state_view(self) -> np.ndarray:
+        """The state as the kernels see it, ``(n, 2, d)``, shared and writable without checks
+        (for batched code such as ``sim.batch``; use ``set_state`` otherwise)."""
+        return self._Y
+
     # -- state -----------------------------------------------------------------------------
     @property
     def x(self) -> np.ndarray:
