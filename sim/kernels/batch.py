@@ -21,15 +21,23 @@ from .integrate import advance
 
 
 @njit(cache=True, _nrt=False, error_model="numpy")
-def advance_batch(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                  planes, work, fxv, max_abs, status, done):
-    """Advance every copy by ``nsteps`` steps of ``dt`` seconds, one after the other."""
-    for b in range(Y.shape[0]):
+def _advance_copies(lo, hi, Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                    vort, planes, work, fxv, max_abs, status, done):
+    """Advance copies lo..hi-1 with the single-system kernel, each on its own slices."""
+    for b in range(lo, hi):
         s, k = advance(Y[b], t0[b], dt, nsteps, method, field, pp[b], g[b], flags, ctrl[b],
                        sp_ij, sp_par[b], vort[b], planes[b], work[b], fxv[b], max_abs)
         status[b] = s
         done[b] = k
         t0[b] += k * dt
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def advance_batch(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                  planes, work, fxv, max_abs, status, done):
+    """Advance every copy by ``nsteps`` steps of ``dt`` seconds, one after the other."""
+    _advance_copies(0, Y.shape[0], Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij,
+                    sp_par, vort, planes, work, fxv, max_abs, status, done)
     return _count(status)
 
 
@@ -49,14 +57,9 @@ def advance_batch_parallel(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl,
     numba's thread pool (``nchunks`` is normally the thread count, passed in by the caller)."""
     B = Y.shape[0]
     for c in prange(nchunks):
-        lo = (c * B) // nchunks
-        hi = ((c + 1) * B) // nchunks
-        for b in range(lo, hi):
-            s, k = advance(Y[b], t0[b], dt, nsteps, method, field, pp[b], g[b], flags, ctrl[b],
-                           sp_ij, sp_par[b], vort[b], planes[b], work[b], fxv[b], max_abs)
-            status[b] = s
-            done[b] = k
-            t0[b] += k * dt
+        _advance_copies((c * B) // nchunks, ((c + 1) * B) // nchunks, Y, t0, dt, nsteps, method,
+                        field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv,
+                        max_abs, status, done)
     return _count(status)
 
 
