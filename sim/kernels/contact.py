@@ -23,7 +23,7 @@ def _dist_vn(Y, i, planes, p, d):
 
 
 @inline_kernel
-def contact_force(pp, Y, Yc, planes, h, f, i):
+def contact_force(pp, Y, Yc, planes, h, f, i, d):
     """Add to ``f[i]`` the constraint and friction forces of particle i's resting contacts.
 
     Called after every other force is in ``f``. Particle i is in contact with a plane when, in
@@ -36,7 +36,6 @@ def contact_force(pp, Y, Yc, planes, h, f, i):
     """
     if pp[i, PP_MINV] == 0.0:
         return
-    d = f.shape[1]
     for p in range(planes.shape[0]):
         vrest = planes[p, PL_REST]
         dist, vn = _dist_vn(Yc, i, planes, p, d)
@@ -98,8 +97,15 @@ def collide(pp, Y, Y0, planes, f, h):
     speed at which ``contact_force`` switches to static friction), stops sliding: its tangential
     velocity is set to 0.
     """
+    if Y.shape[2] == 2:
+        _collide(pp, Y, Y0, planes, f, h, 2)
+    else:
+        _collide(pp, Y, Y0, planes, f, h, 3)
+
+
+@inline_kernel
+def _collide(pp, Y, Y0, planes, f, h, d):
     n = Y.shape[0]
-    d = Y.shape[2]
     for p in range(planes.shape[0]):
         eps = planes[p, PL_EPS]
         vrest = planes[p, PL_REST]

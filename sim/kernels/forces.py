@@ -6,7 +6,7 @@ Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]
 
 import math
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .layout import (
     F_CONTROL,
     F_DRAG,
@@ -33,7 +33,15 @@ def set_particle_forces(pp, g, flags, ctrl, Y, f):
     """Set ``f`` to the forces that act on each particle alone (one pass; a force whose flag is
     0 costs nothing): gravity m g (free particles), drag -k v, Lorentz q v x B (``pp`` holds
     q B; in 2-D B is the out-of-plane scalar) and the control force u."""
-    n, d = f.shape
+    if f.shape[1] == 2:
+        _set_particle_forces(pp, g, flags, ctrl, Y, f, 2)
+    else:
+        _set_particle_forces(pp, g, flags, ctrl, Y, f, 3)
+
+
+@inline_kernel
+def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
+    n = f.shape[0]
     grav = flags[F_GRAVITY] != 0
     drag = flags[F_DRAG] != 0
     control = flags[F_CONTROL] != 0
@@ -84,7 +92,14 @@ def add_springs(Y, sp_ij, sp_par, f):
     At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
     coincident end points give a finite force.
     """
-    d = f.shape[1]
+    if f.shape[1] == 2:
+        _add_springs(Y, sp_ij, sp_par, f, 2)
+    else:
+        _add_springs(Y, sp_ij, sp_par, f, 3)
+
+
+@inline_kernel
+def _add_springs(Y, sp_ij, sp_par, f, d):
     for s in range(sp_ij.shape[0]):
         i = sp_ij[s, 0]
         j = sp_ij[s, 1]

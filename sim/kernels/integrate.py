@@ -14,7 +14,7 @@ from .contact import collide, contact_force
 from .field import call_field
 from .forces import add_springs, add_vortices, copy_xv, set_particle_forces
 from .implicit import implicit_euler_step
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .layout import (
     DIVERGED,
     M_EULER,
@@ -44,7 +44,7 @@ def deriv(t, Y, Yc, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes
     ``h`` is the step length the derivative serves (it caps friction, see ``contact_force``);
     ``fxv`` ``(3, n, d)`` holds the force accumulator and the contiguous x, v a user field sees.
     """
-    n, d = ctrl.shape
+    d = ctrl.shape[1]
     f = fxv[0]
     set_particle_forces(pp, g, flags, ctrl, Y, f)
     if sp_ij.shape[0] > 0:
@@ -54,10 +54,20 @@ def deriv(t, Y, Yc, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes
     if field != 0:
         copy_xv(Y, fxv)
         call_field(field, t, fxv[1], fxv[2], f)
+    if d == 2:
+        _contact_and_gather(pp, Y, Yc, planes, h, f, D, 2)
+    else:
+        _contact_and_gather(pp, Y, Yc, planes, h, f, D, 3)
+
+
+@inline_kernel
+def _contact_and_gather(pp, Y, Yc, planes, h, f, D, d):
+    """Add each particle's contact forces, then gather [v, f/m] (``d`` a constant once inlined,
+    so the component loops unroll)."""
     contacts = planes.shape[0] > 0
-    for i in range(n):
+    for i in range(Y.shape[0]):
         if contacts:
-            contact_force(pp, Y, Yc, planes, h, f, i)
+            contact_force(pp, Y, Yc, planes, h, f, i, d)
         minv = pp[i, PP_MINV]
         for a in range(d):
             D[i, 0, a] = Y[i, 1, a]
@@ -72,12 +82,13 @@ def _axpy(out, y, h, k):
 
 
 @kernel
-def step_once(method, t, h, Y, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-              fxv):
+def step_once(method, t, h, Y, yf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv):
     """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``.
 
-    ``Wf`` is ``work`` seen flat, ``(WORK_ROWS, 2 n d)``, and row ``W_Y0`` of it holds ``Y``'s
-    values (the state at the start of the step): the combination loops run over flat rows.
+    ``yf`` is ``Y`` seen flat and ``Wf`` is ``work`` seen flat, ``(WORK_ROWS, 2 n d)``; row
+    ``W_Y0`` holds ``Y``'s values (the state at the start of the step). The combination loops
+    run over flat rows.
     Returns 0, or -1 when the implicit solve broke down.
     """
     n, _, d = Y.shape
@@ -91,20 +102,20 @@ def step_once(method, t, h, Y, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
     tmp = Wf[W_TMP]
     if method == M_EULER:
         deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        _to_state(Y, y, h, k1)
+        _axpy(yf, y, h, k1)
     elif method == M_SYMPLECTIC_EULER:
         # v' = v + h a(x, v, t); x' = x + h v'
         deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        for i in range(n):
-            for a in range(d):
-                Y[i, 1, a] += h * K1[i, 1, a]
-                Y[i, 0, a] += h * Y[i, 1, a]
+        if d == 2:
+            _kick_drift(Y, K1, h, 2)
+        else:
+            _kick_drift(Y, K1, h, 3)
     elif method == M_MIDPOINT:
         deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
         _axpy(tmp, y, 0.5 * h, k1)
         deriv(t + 0.5 * h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _to_state(Y, y, h, k2)
+        _axpy(yf, y, h, k2)
     elif method == M_RK4:
         K3 = work[W_K3]
         K4 = work[W_K4]
@@ -118,7 +129,7 @@ def step_once(method, t, h, Y, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
         _axpy(tmp, y, h, Wf[W_K3])
         deriv(t + h, T, Y0, K4, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
               fxv)
-        _rk4_combine(Y, y, h, k1, k2, Wf[W_K3], Wf[W_K4])
+        _rk4_combine(yf, y, h, k1, k2, Wf[W_K3], Wf[W_K4])
     elif method == M_VERLET:
         # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
         deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
@@ -142,29 +153,21 @@ def step_once(method, t, h, Y, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
     return 0
 
 
-@kernel
-def _to_state(Y, y0, h, k):
-    """Y = y0 + h k, with ``Y`` 3-D and ``y0``, ``k`` flat."""
-    n, _, d = Y.shape
-    s = 0
-    for i in range(n):
-        for c in range(2):
-            for a in range(d):
-                Y[i, c, a] = y0[s] + h * k[s]
-                s += 1
+@inline_kernel
+def _kick_drift(Y, K, h, d):
+    """v += h a; x += h v (symplectic Euler), with ``d`` a constant once inlined."""
+    for i in range(Y.shape[0]):
+        for a in range(d):
+            Y[i, 1, a] += h * K[i, 1, a]
+            Y[i, 0, a] += h * Y[i, 1, a]
 
 
 @kernel
-def _rk4_combine(Y, y0, h, k1, k2, k3, k4):
-    """Y = y0 + h (k1 + 2 k2 + 2 k3 + k4) / 6, with ``Y`` 3-D and the rest flat."""
-    n, _, d = Y.shape
+def _rk4_combine(out, y0, h, k1, k2, k3, k4):
+    """out = y0 + h (k1 + 2 k2 + 2 k3 + k4) / 6 on flat views."""
     c = h / 6.0
-    s = 0
-    for i in range(n):
-        for j in range(2):
-            for a in range(d):
-                Y[i, j, a] = y0[s] + c * (k1[s] + 2.0 * k2[s] + 2.0 * k3[s] + k4[s])
-                s += 1
+    for s in range(y0.shape[0]):
+        out[s] = y0[s] + c * (k1[s] + 2.0 * k2[s] + 2.0 * k3[s] + k4[s])
 
 
 @kernel
@@ -198,7 +201,7 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     Y0 = work[W_Y0]
     for k in range(nsteps):
         _copy(y0, y)
-        failed = step_once(method, t0 + k * dt, dt, Y, Wf, field, pp, g, flags, ctrl, sp_ij,
+        failed = step_once(method, t0 + k * dt, dt, Y, y, Wf, field, pp, g, flags, ctrl, sp_ij,
                            sp_par, vort, planes, work, fxv)
         if planes.shape[0] > 0:
             collide(pp, Y, Y0, planes, fxv[0], dt)
