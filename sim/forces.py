@@ -7,6 +7,7 @@ particle count ``n`` and dimension ``d``.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 
 import numpy as np
@@ -40,6 +41,11 @@ class Force:
 
     def bind(self, x: np.ndarray) -> None:
         """Check the force against the system's positions ``x`` of shape ``(n, d)``."""
+
+    def bound_to(self, x: np.ndarray) -> Force:
+        """The object a system stores once ``bind`` accepted it (self unless state is filled in
+        from the positions ``x``)."""
+        return self
 
     def pack(self, scene: PackedScene) -> None:
         raise NotImplementedError
@@ -120,8 +126,15 @@ class DampedSprings(Force):
             s = int(np.flatnonzero(bad.any(axis=1))[0])
             raise ValueError(f"pairs[{s}] = {self.pairs[s].tolist()} is out of range: particle "
                              f"indices must lie in [0, {n - 1}]")
-        if self.rest is None:
-            self.rest = np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1)
+
+    def bound_to(self, x: np.ndarray) -> DampedSprings:
+        """With ``rest=None``, a copy holding the lengths at positions ``x``, so one object can
+        be added to several systems; otherwise self."""
+        if self.rest is not None:
+            return self
+        bound = copy.copy(self)
+        bound.rest = np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1)
+        return bound
 
     def _rest(self) -> np.ndarray:
         if self.rest is None:

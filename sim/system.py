@@ -127,7 +127,10 @@ class ParticleSystem:
                 raise ValueError(f"add takes Force and Plane objects, got {item!r}")
             item.bind(self.x)
         for item in flat:
-            (self._planes if isinstance(item, Plane) else self._forces).append(item)
+            if isinstance(item, Plane):
+                self._planes.append(item)
+            else:
+                self._forces.append(item.bound_to(self.x))
         self._scene = None
         return self
 

@@ -304,3 +304,15 @@ def test_run_ends_exactly_at_duration(method: str) -> None:
     np.testing.assert_allclose(ps.x[0], [2.0, 4.0], rtol=1e-12)
     ps.run(0.0, 0.1, method)  # a zero-length run does nothing
     np.testing.assert_allclose(ps.x[0], [2.0, 4.0], rtol=1e-12)
+
+
+def test_rest_none_springs_take_each_systems_lengths() -> None:
+    """One DampedSprings(rest=None) added to two systems keeps each system's own lengths."""
+    springs = sim.DampedSprings([(0, 1)], ks=10.0)
+    a = sim.ParticleSystem([[0.0, 0.0], [1.0, 0.0]]).add(springs)
+    b = sim.ParticleSystem([[0.0, 0.0], [2.0, 0.0]]).add(springs)
+    assert springs.rest is None
+    np.testing.assert_array_equal(a.forces[0].rest, [1.0])  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(b.forces[0].rest, [2.0])  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(b.deriv(), 0.0)  # at rest: no force in either
+    np.testing.assert_array_equal(a.deriv(), 0.0)
