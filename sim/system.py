@@ -235,7 +235,8 @@ class ParticleSystem:
         dy = np.empty(self.state_dim)
         shape = (self.n, 2, self.dim)
         Y = yy.reshape(shape)
-        kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, *self._args)
+        no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
+        kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
         return dy
 
     # -- integration -----------------------------------------------------------------------
@@ -313,7 +314,8 @@ class ParticleSystem:
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
             self.packed()
-        status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
+        advance = kint.advance_streamed if kint.use_streamed(code, self._Y.size) else kint.advance
+        status, done = advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
         self.t += done * dt
         if status:
             self._diverged(method, dt)

@@ -31,29 +31,45 @@ def random_unit(rng: np.random.Generator, d: int) -> np.ndarray:
 
 
 def random_scene(rng: np.random.Generator, d: int, n: int = 7, *, planes: bool = True,
-                 pinned: bool = True) -> sim.ParticleSystem:
+                 pinned: bool = True, copies: int = 1) -> sim.ParticleSystem:
     """A scene with every built-in force type (no user field), some pinned particles, and
-    particles placed in resting contact with random planes (some sliding, some at rest)."""
+    particles placed in resting contact with random planes (some sliding, some at rest).
+
+    ``copies`` > 1 stacks that many identical, coincident copies of the scene (particle
+    ``i + c n`` is copy c's particle i; no spring joins two copies), so every copy moves exactly
+    as the one scene does, bitwise: a way to run a small scene through a large scene's kernels.
+    """
     x = rng.uniform(-1.5, 1.5, size=(n, d))
     v = rng.normal(size=(n, d))
     m = rng.uniform(0.5, 3.0, size=n)
     if pinned:
         m[0] = np.inf
         v[0] = 0.0
-    ps = sim.ParticleSystem(x, v, m)
     pairs = np.array([(i, (i + 1) % n) for i in range(n)] + [(0, n // 2), (1, n - 1)])
     ns = len(pairs)
+    g = rng.normal(scale=5.0, size=d)
+    drag = rng.uniform(0.0, 1.0, size=n)
+    ks, kd, rest = rng.uniform(1.0, 100.0, ns), rng.uniform(0.0, 2.0, ns), rng.uniform(0.2, 2.0, ns)
+    B, q = (rng.normal() if d == 2 else rng.normal(size=3)), rng.normal(size=n)
+    vortex = (rng.normal(size=d), rng.normal(), rng.uniform(0.0, 3.0))
+    vortex_axis = (0.0, 0.0, -1.0) if d == 2 else random_unit(rng, 3)
+    vortex_core = rng.uniform(0.05, 0.5)
+    offsets = n * np.arange(copies)
+
+    def tiled(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([a] * copies)
+
+    ps = sim.ParticleSystem(tiled(x), tiled(v), tiled(m))
     ps.add(
-        sim.Gravity(rng.normal(scale=5.0, size=d)),
-        sim.ViscousDrag(rng.uniform(0.0, 1.0, size=n)),
+        sim.Gravity(g),
+        sim.ViscousDrag(tiled(drag)),
         sim.ViscousDrag(0.2),  # two drag forces sum
-        sim.DampedSprings(pairs, rng.uniform(1.0, 100.0, ns), rng.uniform(0.0, 2.0, ns),
-                          rng.uniform(0.2, 2.0, ns)),
-        sim.DampedSprings([[2, 3]], ks=7.0, kd=0.3),  # rest=None: rest length taken at add
-        sim.MagneticField(rng.normal() if d == 2 else rng.normal(size=3), rng.normal(size=n)),
-        sim.Vortex(rng.normal(size=d), rng.normal(), rng.uniform(0.0, 3.0),
-                   axis=(0.0, 0.0, -1.0) if d == 2 else random_unit(rng, 3),
-                   core=rng.uniform(0.05, 0.5)),
+        sim.DampedSprings(np.concatenate([pairs + o for o in offsets]), tiled(ks), tiled(kd),
+                          tiled(rest)),
+        # rest=None: rest length taken at add
+        sim.DampedSprings(np.array([[2, 3]]) + offsets[:, None], ks=7.0, kd=0.3),
+        sim.MagneticField(B, tiled(q)),
+        sim.Vortex(*vortex, axis=vortex_axis, core=vortex_core),
         sim.ControlForce(),
     )
     if d == 3:
@@ -61,8 +77,8 @@ def random_scene(rng: np.random.Generator, d: int, n: int = 7, *, planes: bool =
                            axis=random_unit(rng, 3), core=rng.uniform(0.05, 0.5)))
     u = rng.normal(scale=3.0, size=(n, d))
     if planes:
-        xs = ps.x.copy()
-        vs = ps.v.copy()
+        xs = x.copy()
+        vs = v.copy()
         for k in range(2):
             normal = random_unit(rng, d)
             point = rng.normal(size=d)
@@ -76,9 +92,9 @@ def random_scene(rng: np.random.Generator, d: int, n: int = 7, *, planes: bool =
                 xs[i] -= ((xs[i] - point) @ normal - rng.uniform(-5e-4, 5e-4)) * normal
                 vt = vs[i] - (vs[i] @ normal) * normal
                 vs[i] = (vt if sliding else 0.0 * vt) + rng.uniform(-0.05, 0.05) * normal
-        ps.x = xs
-        ps.v = vs
-    ps.set_control(u)
+        ps.x = tiled(xs)
+        ps.v = tiled(vs)
+    ps.set_control(tiled(u))
     return ps
 
 

@@ -77,6 +77,46 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
 
 
 @kernel
+def contact_list(pp, Yc, planes, out):
+    """Write into ``out`` (flat, length >= n) the indices of the particles in resting contact
+    with some plane in state ``Yc`` (the test of ``contact_force``); returns their count.
+
+    The contact set is frozen over a step, so a step with several stages tests it once and each
+    stage adds the forces of the listed particles only (``add_listed_contacts``): a scene with
+    planes but few contacts then pays for its planes once per step, not once per stage.
+    """
+    if Yc.shape[2] == 2:
+        return _contact_list(pp, Yc, planes, out, 2)
+    return _contact_list(pp, Yc, planes, out, 3)
+
+
+@inline_kernel
+def _contact_list(pp, Yc, planes, out, d):
+    count = 0
+    for i in range(Yc.shape[0]):
+        if pp[i, PP_MINV] == 0.0:
+            continue
+        for p in range(planes.shape[0]):
+            dist, vn = _dist_vn(Yc, i, planes, p, d)
+            if not (abs(dist) >= planes[p, PL_EPS] or abs(vn) >= planes[p, PL_REST]):
+                out[count] = i
+                count += 1
+                break
+    return count
+
+
+@kernel
+def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, count):
+    """``contact_force`` for the ``count`` particles listed in ``lst`` (see ``contact_list``)."""
+    if Y.shape[2] == 2:
+        for k in range(count):
+            contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 2)
+    else:
+        for k in range(count):
+            contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 3)
+
+
+@kernel
 def collide(pp, Y, Y0, planes, f, h):
     """Collision response after a step of length ``h``; ``Y0`` is the state at the start of the
     step and ``f`` the force (N) of the step's last derivative evaluation.

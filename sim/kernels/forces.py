@@ -6,6 +6,7 @@ Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]
 
 import math
 
+from .field import call_field
 from .jit import inline_kernel, kernel
 from .layout import (
     F_CONTROL,
@@ -30,48 +31,43 @@ from .layout import (
 
 @kernel
 def set_particle_forces(pp, g, flags, ctrl, Y, f):
-    """Set ``f`` to the forces that act on each particle alone (one pass; a force whose flag is
-    0 costs nothing): gravity m g (free particles), drag -k v, Lorentz q v x B (``pp`` holds
-    q B; in 2-D B is the out-of-plane scalar) and the control force u."""
-    if f.shape[1] == 2:
-        _set_particle_forces(pp, g, flags, ctrl, Y, f, 2)
-    else:
-        _set_particle_forces(pp, g, flags, ctrl, Y, f, 3)
-
-
-@inline_kernel
-def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
-    n = f.shape[0]
+    """Set ``f`` to the forces that act on each particle alone, in one pass (see
+    ``particle_force``)."""
     grav = flags[F_GRAVITY] != 0
     drag = flags[F_DRAG] != 0
     control = flags[F_CONTROL] != 0
-    for i in range(n):
-        m = pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
-        k = pp[i, PP_DRAG]
-        for a in range(d):
-            fa = 0.0
-            if grav:
-                fa += m * g[a]
-            if drag:
-                fa -= k * Y[i, 1, a]
-            if control:
-                fa += ctrl[i, a]
-            f[i, a] = fa
-    if flags[F_MAGNETIC] != 0:
-        add_magnetic(pp, Y, f)
+    magnetic = flags[F_MAGNETIC] != 0
+    if f.shape[1] == 2:
+        for i in range(f.shape[0]):
+            particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, 2)
+    else:
+        for i in range(f.shape[0]):
+            particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, 3)
 
 
-@kernel
-def add_magnetic(pp, Y, f):
-    """Lorentz force f_i += q_i v_i x B (pp holds q*B); in 2-D B is the out-of-plane scalar."""
-    n, d = f.shape
-    if d == 2:
-        for i in range(n):
+@inline_kernel
+def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
+    """Set ``f[i]`` to the forces on particle i alone: gravity m g (free particles only), drag
+    -k v, the control force u and the Lorentz force q v x B (``pp`` holds q B; in 2-D B is the
+    out-of-plane scalar). The flags say which forces the scene has: an absent force costs
+    nothing. ``d`` is a constant (2 or 3) once inlined, so the component loop unrolls."""
+    m = pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
+    k = pp[i, PP_DRAG]
+    for a in range(d):
+        fa = 0.0
+        if grav:
+            fa += m * g[a]
+        if drag:
+            fa -= k * Y[i, 1, a]
+        if control:
+            fa += ctrl[i, a]
+        f[i, a] = fa
+    if magnetic:
+        if d == 2:
             qbz = pp[i, PP_QB + 2]
             f[i, 0] += qbz * Y[i, 1, 1]
             f[i, 1] -= qbz * Y[i, 1, 0]
-    else:
-        for i in range(n):
+        else:
             bx = pp[i, PP_QB]
             by = pp[i, PP_QB + 1]
             bz = pp[i, PP_QB + 2]
@@ -173,3 +169,17 @@ def copy_xv(Y, fxv):
         for a in range(d):
             fxv[1, i, a] = Y[i, 0, a]
             fxv[2, i, a] = Y[i, 1, a]
+
+
+@inline_kernel
+def add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv):
+    """Add the forces that are not one particle's alone into ``f``: springs, vortex fields and
+    the user field (which sees the whole state). Each is skipped when the scene has none.
+    Inlined: a call per derivative would cost a small scene more than the checks."""
+    if sp_ij.shape[0] > 0:
+        add_springs(Y, sp_ij, sp_par, f)
+    if vort.shape[0] > 0:
+        add_vortices(Y, vort, f)
+    if field != 0:
+        copy_xv(Y, fxv)
+        call_field(field, t, fxv[1], fxv[2], f)

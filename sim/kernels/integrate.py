@@ -2,17 +2,18 @@
 
 ``deriv`` is the seed's loop: clear the force accumulators, sum every force the scene has, gather
 ``[v, f/m]``. The integrators see only that function and the flat state ``y``; the symplectic ones
-also use the ``[x, v]`` split of each particle's block. ``advance`` runs many steps in one call,
-applying collisions after each step and stopping at the first non-finite or absurdly large state
-(which it rolls back to the last good one).
+also use the ``[x, v]`` split of each particle's block. Scenes too large for a core's cache take
+the streamed form of the same integrators in :mod:`sim.kernels.fused`. ``advance`` runs many
+steps in one call, applying collisions after each step and stopping at the first non-finite or
+absurdly large state (which it rolls back to the last good one).
 
 Every kernel takes the packed scene described in :mod:`sim.kernels.layout`, plus ``field``: the
 address of a user force field (0 for none, see :mod:`sim.kernels.field`).
 """
 
-from .contact import collide, contact_force
-from .field import call_field
-from .forces import add_springs, add_vortices, copy_xv, set_particle_forces
+from .contact import add_listed_contacts, collide, contact_force, contact_list
+from .forces import add_coupled_forces, set_particle_forces
+from .fused import step_fused
 from .implicit import implicit_euler_step
 from .jit import inline_kernel, kernel
 from .layout import (
@@ -25,6 +26,7 @@ from .layout import (
     M_VERLET,
     OK,
     PP_MINV,
+    W_CONTACTS,
     W_K1,
     W_K2,
     W_K3,
@@ -33,40 +35,45 @@ from .layout import (
     W_Y0,
 )
 
+#: state entries (2 n d) from which explicit steps are faster in the streamed kernels of
+#: :mod:`sim.kernels.fused` (see ``use_streamed``): the crossover measured on this machine
+#: (2 MB of L2 cache per core) is about n = 8,000 in 2-D, where RK4's six scratch states stop
+#: fitting in the cache
+FUSED_MIN_STATE = 32_768
+
 
 @kernel
-def deriv(t, Y, Yc, D, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv):
+def deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
+          fxv):
     """Write dY/dt = [v, f/m] at state ``Y`` ``(n, 2, d)`` and time ``t`` into ``D``.
 
     ``Yc`` is the state at the start of the step, which decides the resting contacts: the contact
     set is frozen over a step, so every stage sees the same smooth right-hand side (an adaptive
-    method would otherwise chatter on particles at the edge of a contact band).
+    method would otherwise chatter on particles at the edge of a contact band). With ``nc`` >= 0
+    the particles in contact are the first ``nc`` in ``lst`` (``contact_list`` of ``Yc``); with
+    -1 every particle is tested.
     ``h`` is the step length the derivative serves (it caps friction, see ``contact_force``);
     ``fxv`` ``(3, n, d)`` holds the force accumulator and the contiguous x, v a user field sees.
     """
     d = ctrl.shape[1]
     f = fxv[0]
     set_particle_forces(pp, g, flags, ctrl, Y, f)
-    if sp_ij.shape[0] > 0:
-        add_springs(Y, sp_ij, sp_par, f)
-    if vort.shape[0] > 0:
-        add_vortices(Y, vort, f)
-    if field != 0:
-        copy_xv(Y, fxv)
-        call_field(field, t, fxv[1], fxv[2], f)
+    add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv)
+    if nc > 0:
+        add_listed_contacts(pp, Y, Yc, planes, h, f, lst, nc)
+    tested = nc < 0 and planes.shape[0] > 0
     if d == 2:
-        _contact_and_gather(pp, Y, Yc, planes, h, f, D, 2)
+        _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, 2)
     else:
-        _contact_and_gather(pp, Y, Yc, planes, h, f, D, 3)
+        _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, 3)
 
 
 @inline_kernel
-def _contact_and_gather(pp, Y, Yc, planes, h, f, D, d):
-    """Add each particle's contact forces, then gather [v, f/m] (``d`` a constant once inlined,
-    so the component loops unroll)."""
-    contacts = planes.shape[0] > 0
+def _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, d):
+    """Add each particle's contact forces if ``tested``, then gather [v, f/m] (``d`` a constant
+    once inlined, so the component loops unroll)."""
     for i in range(Y.shape[0]):
-        if contacts:
+        if tested:
             contact_force(pp, Y, Yc, planes, h, f, i, d)
         minv = pp[i, PP_MINV]
         for a in range(d):
@@ -87,13 +94,17 @@ def step_once(method, t, h, Y, yf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par,
     """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``.
 
     ``yf`` is ``Y`` seen flat and ``Wf`` is ``work`` seen flat, ``(WORK_ROWS, 2 n d)``; row
-    ``W_Y0`` holds ``Y``'s values (the state at the start of the step). The combination loops
-    run over flat rows.
+    ``W_Y0`` holds ``Y``'s values (the state at the start of the step). Each stage's derivative
+    is stored in a row of ``work`` and the states are combined in flat (vectorised) loops.
     Returns 0, or -1 when the implicit solve broke down.
     """
     n, _, d = Y.shape
     y = Wf[W_Y0]
     Y0 = work[W_Y0]
+    lst = Wf[W_CONTACTS]
+    nc = -1  # one-stage methods test the contacts in their single pass
+    if planes.shape[0] > 0 and (method == M_MIDPOINT or method == M_RK4 or method == M_VERLET):
+        nc = contact_list(pp, Y0, planes, lst)
     K1 = work[W_K1]
     K2 = work[W_K2]
     T = work[W_TMP]
@@ -101,53 +112,58 @@ def step_once(method, t, h, Y, yf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par,
     k2 = Wf[W_K2]
     tmp = Wf[W_TMP]
     if method == M_EULER:
-        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         _axpy(yf, y, h, k1)
     elif method == M_SYMPLECTIC_EULER:
         # v' = v + h a(x, v, t); x' = x + h v'
-        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         if d == 2:
             _kick_drift(Y, K1, h, 2)
         else:
             _kick_drift(Y, K1, h, 3)
     elif method == M_MIDPOINT:
-        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
-        _axpy(tmp, y, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
+        _axpy(tmp, y, 0.5 * h, k1)
+        deriv(t + 0.5 * h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+              planes, work, fxv)
         _axpy(yf, y, h, k2)
     elif method == M_RK4:
         K3 = work[W_K3]
         K4 = work[W_K4]
-        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         _axpy(tmp, y, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
-              work, fxv)
+        deriv(t + 0.5 * h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+              planes, work, fxv)
         _axpy(tmp, y, 0.5 * h, k2)
-        deriv(t + 0.5 * h, T, Y0, K3, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
-              work, fxv)
+        deriv(t + 0.5 * h, T, Y0, K3, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+              planes, work, fxv)
         _axpy(tmp, y, h, Wf[W_K3])
-        deriv(t + h, T, Y0, K4, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-              fxv)
+        deriv(t + h, T, Y0, K4, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         _rk4_combine(yf, y, h, k1, k2, Wf[W_K3], Wf[W_K4])
     elif method == M_VERLET:
         # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-        deriv(t, Y, Y0, K1, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)
+        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         hh = 0.5 * h * h
         for i in range(n):
             for a in range(d):
                 T[i, 0, a] = Y[i, 0, a] + h * Y[i, 1, a] + hh * K1[i, 1, a]
                 T[i, 1, a] = Y[i, 1, a] + h * K1[i, 1, a]
-        deriv(t + h, T, Y0, K2, h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-              fxv)
+        deriv(t + h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
         for i in range(n):
             for a in range(d):
                 Y[i, 0, a] = T[i, 0, a]
                 Y[i, 1, a] += 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
     elif method == M_IMPLICIT_EULER:
         # the derivative leaves f0 in fxv[0]; its output D is scratch (work[W_K4])
-        deriv(t, Y, Y0, work[W_K4], h, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-              fxv)
+        deriv(t, Y, Y0, work[W_K4], h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+              planes, work, fxv)
         if implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, fxv[1, 0]) < 0:
             return -1
     return 0
@@ -192,7 +208,8 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     """Run ``nsteps`` steps of length ``dt`` from time ``t0``; returns (status, steps done).
 
     ``field`` is the address of a user force field, 0 for none. On divergence ``Y`` holds the last
-    finite state and the step count excludes the bad step.
+    finite state and the step count excludes the bad step. (``advance_streamed`` is the same for
+    the explicit methods on large scenes.)
     """
     size = Y.size
     y = Y.reshape(size)
@@ -211,4 +228,51 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     return OK, nsteps
 
 
-__all__ = ["advance", "deriv", "step_once"]
+@kernel
+def advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                     planes, work, fxv, max_abs):
+    """``advance`` for an explicit ``method`` with the streamed steps of
+    :mod:`sim.kernels.fused`: bitwise the same result, faster once a scene's scratch states
+    outgrow the cache (``use_streamed``). A separate kernel, so that small scenes never compile
+    it."""
+    if Y.shape[2] == 2:  # a literal d: the streamed loops unroll over the components
+        return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij,
+                                 sp_par, vort, planes, work, fxv, max_abs, 2)
+    return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                             vort, planes, work, fxv, max_abs, 3)
+
+
+def use_streamed(method: int, state_size: int) -> bool:
+    """Whether ``advance_streamed`` is the faster kernel for integrator code ``method`` on a
+    state of ``state_size`` (= 2 n d) entries (plain Python, for the callers)."""
+    return method != M_IMPLICIT_EULER and state_size >= FUSED_MIN_STATE
+
+
+@kernel
+def _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                      planes, work, fxv, max_abs, d):
+    """``advance_streamed`` for a literal ``d``. The steps alternate between ``Y`` and
+    ``work[W_Y0]`` (each reads one and writes the other), so the start of a
+    step, which the collision pass and the rollback need, is never copied; the final state is
+    always left in ``Y``."""
+    size = Y.size
+    B = work[W_Y0]
+    in_b = False  # whether the current state is in B
+    for k in range(nsteps):
+        S = B if in_b else Y
+        N = Y if in_b else B
+        step_fused(method, t0 + k * dt, dt, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                   planes, work, fxv, d)
+        if planes.shape[0] > 0:
+            collide(pp, N, S, planes, fxv[0], dt)
+        if not _bounded(N.reshape(size), max_abs):
+            if in_b:
+                _copy(Y.reshape(size), B.reshape(size))
+            return DIVERGED, k
+        in_b = not in_b
+    if in_b:
+        _copy(Y.reshape(size), B.reshape(size))
+    return OK, nsteps
+
+
+__all__ = ["advance", "advance_streamed", "deriv", "step_once", "use_streamed"]

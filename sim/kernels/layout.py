@@ -67,7 +67,8 @@ W_K5 = 6  # rows 6-9 serve the adaptive Dormand-Prince stages
 W_K6 = 7
 W_K7 = 8
 W_YNEW = 9
-WORK_ROWS = 10
+W_CONTACTS = 10  # the step's contact list, particle indices (see sim.kernels.contact.contact_list)
+WORK_ROWS = 11
 
 # integrator codes
 M_EULER = 0
