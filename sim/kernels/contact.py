@@ -145,49 +145,54 @@ def collide(pp, Y, Y0, planes, f, h):
 
 @inline_kernel
 def _collide(pp, Y, Y0, planes, f, h, d):
-    n = Y.shape[0]
+    for i in range(Y.shape[0]):
+        collide_particle(pp, Y, Y0, planes, f, h, i, d)
+
+
+@inline_kernel
+def collide_particle(pp, Y, Y0, planes, f, h, i, d):
+    """``collide`` for particle i alone (``d`` a constant once inlined): the planes in order."""
+    if pp[i, PP_MINV] == 0.0:
+        return
     for p in range(planes.shape[0]):
         eps = planes[p, PL_EPS]
         vrest = planes[p, PL_REST]
         kr = planes[p, PL_KR]
         kf = planes[p, PL_KF]
-        for i in range(n):
-            if pp[i, PP_MINV] == 0.0:
-                continue
-            dist, vn = _dist_vn(Y, i, planes, p, d)
-            if dist >= eps:
-                continue
-            if vn < 0.0:
-                an = 0.0  # normal acceleration from the forces
-                for a in range(d):
-                    an += f[i, a] * planes[p, PL_N + a]
-                an *= pp[i, PP_MINV]
-                vin2 = vn * vn
-                if dist < 0.0:
-                    vin2 = max(0.0, vin2 - 2.0 * an * dist)
-                vnew = kr * math.sqrt(vin2)
-                if vnew < vrest + 2.0 * max(0.0, -an) * h:
-                    vnew = 0.0
-                for a in range(d):
-                    na = planes[p, PL_N + a]
-                    Y[i, 0, a] -= dist * na
-                    Y[i, 1, a] += (vnew - vn) * na
-                vn = vnew
-            elif dist < 0.0:
-                for a in range(d):
-                    Y[i, 0, a] -= dist * planes[p, PL_N + a]
-            if kf == 0.0 or abs(vn) >= vrest:
-                continue
-            dist0, vn0 = _dist_vn(Y0, i, planes, p, d)
-            if abs(dist0) >= eps:
-                continue
-            dot = 0.0
-            vt2 = 0.0
+        dist, vn = _dist_vn(Y, i, planes, p, d)
+        if dist >= eps:
+            continue
+        if vn < 0.0:
+            an = 0.0  # normal acceleration from the forces
+            for a in range(d):
+                an += f[i, a] * planes[p, PL_N + a]
+            an *= pp[i, PP_MINV]
+            vin2 = vn * vn
+            if dist < 0.0:
+                vin2 = max(0.0, vin2 - 2.0 * an * dist)
+            vnew = kr * math.sqrt(vin2)
+            if vnew < vrest + 2.0 * max(0.0, -an) * h:
+                vnew = 0.0
             for a in range(d):
                 na = planes[p, PL_N + a]
-                vta = Y[i, 1, a] - vn * na
-                dot += vta * (Y0[i, 1, a] - vn0 * na)
-                vt2 += vta * vta
-            if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
-                for a in range(d):
-                    Y[i, 1, a] = vn * planes[p, PL_N + a]
+                Y[i, 0, a] -= dist * na
+                Y[i, 1, a] += (vnew - vn) * na
+            vn = vnew
+        elif dist < 0.0:
+            for a in range(d):
+                Y[i, 0, a] -= dist * planes[p, PL_N + a]
+        if kf == 0.0 or abs(vn) >= vrest:
+            continue
+        dist0, vn0 = _dist_vn(Y0, i, planes, p, d)
+        if abs(dist0) >= eps:
+            continue
+        dot = 0.0
+        vt2 = 0.0
+        for a in range(d):
+            na = planes[p, PL_N + a]
+            vta = Y[i, 1, a] - vn * na
+            dot += vta * (Y0[i, 1, a] - vn0 * na)
+            vt2 += vta * vta
+        if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
+            for a in range(d):
+                Y[i, 1, a] = vn * planes[p, PL_N + a]

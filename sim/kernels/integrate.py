@@ -261,11 +261,8 @@ def _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_i
     for k in range(nsteps):
         S = B if in_b else Y
         N = Y if in_b else B
-        step_fused(method, t0 + k * dt, dt, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                   planes, work, fxv, d)
-        if planes.shape[0] > 0:
-            collide(pp, N, S, planes, fxv[0], dt)
-        if not _bounded(N.reshape(size), max_abs):
+        if not step_fused(method, t0 + k * dt, dt, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                          vort, planes, work, fxv, max_abs, d):
             if in_b:
                 _copy(Y.reshape(size), B.reshape(size))
             return DIVERGED, k
