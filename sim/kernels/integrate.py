@@ -196,10 +196,10 @@ def _copy(dst, src):
 @kernel
 def _bounded(y, max_abs):
     """Whether every entry of the flat state ``y`` is finite and at most ``max_abs``."""
+    bad = 0
     for s in range(y.shape[0]):
-        if not abs(y[s]) <= max_abs:  # also catches NaN
-            return False
-    return True
+        bad |= not abs(y[s]) <= max_abs  # also catches NaN; no early exit, so it vectorises
+    return bad == 0
 
 
 @kernel
