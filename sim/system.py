@@ -314,7 +314,8 @@ class ParticleSystem:
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
             self.packed()
-        advance = kint.advance_streamed if kint.use_streamed(code, self._Y.size) else kint.advance
+        streamed = kint.use_streamed(code, self._Y.size)
+        advance = kint.advance_streamed[self.dim] if streamed else kint.advance
         status, done = advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
         self.t += done * dt
         if status:

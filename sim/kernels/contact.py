@@ -116,7 +116,7 @@ def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, count):
             contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 3)
 
 
-@kernel
+@inline_kernel
 def collide(pp, Y, Y0, planes, f, h):
     """Collision response after a step of length ``h``; ``Y0`` is the state at the start of the
     step and ``f`` the force (N) of the step's last derivative evaluation.

@@ -29,7 +29,7 @@ from .layout import (
 )
 
 
-@kernel
+@inline_kernel
 def set_particle_forces(pp, g, flags, ctrl, Y, f):
     """Set ``f`` to the forces that act on each particle alone, in one pass (see
     ``particle_force``)."""
@@ -79,7 +79,7 @@ def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
             f[i, 2] += vx * by - vy * bx
 
 
-@kernel
+@inline_kernel
 def add_springs(Y, sp_ij, sp_par, f):
     """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
 

@@ -186,14 +186,14 @@ def _rk4_combine(out, y0, h, k1, k2, k3, k4):
         out[s] = y0[s] + c * (k1[s] + 2.0 * k2[s] + 2.0 * k3[s] + k4[s])
 
 
-@kernel
+@inline_kernel
 def _copy(dst, src):
     """dst = src on flat views."""
     for s in range(src.shape[0]):
         dst[s] = src[s]
 
 
-@kernel
+@inline_kernel
 def _bounded(y, max_abs):
     """Whether every entry of the flat state ``y`` is finite and at most ``max_abs``."""
     bad = 0
@@ -229,17 +229,24 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
 
 
 @kernel
-def advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                     planes, work, fxv, max_abs):
-    """``advance`` for an explicit ``method`` with the streamed steps of
-    :mod:`sim.kernels.fused`: bitwise the same result, faster once a scene's scratch states
-    outgrow the cache (``use_streamed``). A separate kernel, so that small scenes never compile
-    it."""
-    if Y.shape[2] == 2:  # a literal d: the streamed loops unroll over the components
-        return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij,
-                                 sp_par, vort, planes, work, fxv, max_abs, 2)
+def _advance_streamed_2d(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                         planes, work, fxv, max_abs):
+    return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                             vort, planes, work, fxv, max_abs, 2)
+
+
+@kernel
+def _advance_streamed_3d(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                         planes, work, fxv, max_abs):
     return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
                              vort, planes, work, fxv, max_abs, 3)
+
+
+#: ``advance`` for an explicit method with the streamed steps of :mod:`sim.kernels.fused`, by
+#: dimension: bitwise the same result, faster once a scene's scratch states outgrow the cache
+#: (``use_streamed``). Separate kernels with a literal d (the streamed loops unroll over the
+#: components), so that small scenes never compile them and a 2-D scene compiles only its own.
+advance_streamed = {2: _advance_streamed_2d, 3: _advance_streamed_3d}
 
 
 def use_streamed(method: int, state_size: int) -> bool:
@@ -251,10 +258,10 @@ def use_streamed(method: int, state_size: int) -> bool:
 @kernel
 def _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
                       planes, work, fxv, max_abs, d):
-    """``advance_streamed`` for a literal ``d``. The steps alternate between ``Y`` and
-    ``work[W_Y0]`` (each reads one and writes the other), so the start of a
-    step, which the collision pass and the rollback need, is never copied; the final state is
-    always left in ``Y``."""
+    """``advance`` with streamed steps, ``d`` a literal 2 or 3. The steps alternate between
+    ``Y`` and ``work[W_Y0]`` (each reads one and writes the other), so the start of a step,
+    which the collisions and the rollback need, is never copied; the final state is always left
+    in ``Y``."""
     size = Y.size
     B = work[W_Y0]
     in_b = False  # whether the current state is in B
