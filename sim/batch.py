@@ -7,9 +7,10 @@ parameters ``pp``, gravity ``g``, spring parameters ``sp_par``, vortices ``vort`
 ``planes`` (leading axis B, then the single-system layout of :mod:`sim.kernels.layout`).
 
 Each copy is stepped by the single-system kernel, so results are bitwise identical to stepping
-each copy alone and do not depend on the thread count. Small batches run serially: numba's
-thread pool costs tens of microseconds to wake on a loaded machine, more than a small batch's
-work; batches of at least ``parallel_threshold`` copies run on the pool.
+each copy alone and do not depend on the thread count. Copies take the flat kernels whatever
+their size (the streamed kernels of large single scenes give the same result). Small batches run
+serially: numba's thread pool costs tens of microseconds to wake on a loaded machine, more than a
+small batch's work; batches of at least ``parallel_threshold`` copies run on the pool.
 """
 
 from __future__ import annotations

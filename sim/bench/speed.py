@@ -66,6 +66,22 @@ def ns_per_particle_step(ps: sim.ParticleSystem, method: str, steps: int, repeat
     return _median_time(go, repeats) / (steps * ps.n) * 1e9
 
 
+def interleaved_ns_per_particle_step(scenes: dict[str, sim.ParticleSystem], method: str,
+                                     steps: int, repeats: int) -> dict[str, list[float]]:
+    """ns per particle-step of each scene in every repeat, the scenes timed in turn so that a
+    change in the machine's load hits them all alike."""
+    starts = {name: ps.get_state() for name, ps in scenes.items()}
+    out: dict[str, list[float]] = {name: [] for name in scenes}
+    for rep in range(repeats + 1):  # the first round warms up
+        for name, ps in scenes.items():
+            ps.set_state(starts[name])
+            t0 = time.perf_counter()
+            ps.run(steps * 1e-4, 1e-4, method)
+            if rep:
+                out[name].append((time.perf_counter() - t0) / (steps * ps.n) * 1e9)
+    return out
+
+
 def step_call_us(ps: sim.ParticleSystem, method: str, calls: int, repeats: int) -> float:
     def go() -> None:
         for _ in range(calls):
@@ -119,21 +135,22 @@ def main(argv: list[str] | None = None) -> int:
     for method in ("euler", "rk4"):
         print(f"  {method:<16}{step_call_us(one, method, 2000, repeats):8.2f}")
 
-    print("\nWhat a scene pays for (rk4, n = 1024, ns per particle-step)")
+    print("\nWhat a scene pays for (rk4, n = 1024, ns per particle-step; ratios are medians of "
+          "per-repeat ratios, the scenes timed in turn)")
     n = 1024
     steps = 200 if args.quick else 2000
-    full = ns_per_particle_step(chain_scene(n), "rk4", steps, repeats)
     scenes = {
         "gravity only": chain_scene(n, springs=False, drag=False, floor=False),
         "gravity + floor": chain_scene(n, springs=False, drag=False),
         "gravity + springs": chain_scene(n, drag=False, floor=False),
+        "full chain scene": chain_scene(n),
+        "3-D full chain scene": chain_scene(n, 3),
     }
-    for name, ps in scenes.items():
-        cost = ns_per_particle_step(ps, "rk4", steps, repeats)
-        print(f"  {name:<22}{cost:8.1f}   {cost / full:5.2f} x full")
-    print(f"  {'full chain scene':<22}{full:8.1f}   1.00 x full")
-    cost3 = ns_per_particle_step(chain_scene(n, 3), "rk4", steps, repeats)
-    print(f"  {'3-D full chain scene':<22}{cost3:8.1f}   {cost3 / full:5.2f} x full")
+    costs = interleaved_ns_per_particle_step(scenes, "rk4", steps, repeats)
+    full = np.array(costs["full chain scene"])
+    for name, cost in costs.items():
+        ratio = float(np.median(np.array(cost) / full))
+        print(f"  {name:<22}{statistics.median(cost):8.1f}   {ratio:5.2f} x full")
 
     print("\nFirst call in a fresh process: import sim + build + first rk4 step (s)")
     with tempfile.TemporaryDirectory() as tmp:
