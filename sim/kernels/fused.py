@@ -79,7 +79,7 @@ def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
         add_coupled_forces(t + h, T, field, sp_ij, sp_par, vort, f, fxv)
         add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
         return _stage_verlet_correct(h, T, S, N, A, f, pp, planes, max_abs, d)
-    return True
+    return False  # not an explicit method (the callers never pass one)
 
 
 # The stage passes: f holds the full force at the stage state T (a pass that ``test``s adds
