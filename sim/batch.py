@@ -38,7 +38,9 @@ class BatchSystem:
 
     :param template: the system whose scene (forces, planes) and state every copy starts from.
     :param num: number of copies B >= 1.
-    :param threads: worker threads for large batches (default: numba's thread count).
+    :param threads: worker threads for large batches (default: numba's thread count, read when
+        a batch first runs on the pool: reading it starts numba's OpenMP pool, which resets the
+        thread count of every OpenMP user in the process, torch's included).
     :param parallel_threshold: smallest B that uses the thread pool (``None``: the module default
         ``PARALLEL_THRESHOLD``; a huge value forces serial stepping).
 
@@ -77,7 +79,7 @@ class BatchSystem:
         self.fxv = np.zeros((num, *fxv.shape))
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
         self._owner: ParticleSystem | None = None
-        self.threads = int(threads) if threads is not None else numba.get_num_threads()
+        self._threads = int(threads) if threads is not None else None
         self.parallel_threshold = (PARALLEL_THRESHOLD if parallel_threshold is None
                                    else int(parallel_threshold))
         self._status = np.zeros(num, dtype=np.int64)
@@ -110,12 +112,19 @@ class BatchSystem:
         self.fxv = fxv[None]
         self._keep_alive = ps.packed().keep_alive
         self._owner = ps
-        self.threads = 1
+        self._threads = 1
         self.parallel_threshold = 2
         self._status = np.zeros(1, dtype=np.int64)
         self._done = np.zeros(1, dtype=np.int64)
         self._bind()
         return self
+
+    @property
+    def threads(self) -> int:
+        """Worker threads for batches of at least ``parallel_threshold`` copies."""
+        if self._threads is None:
+            self._threads = numba.get_num_threads()
+        return self._threads
 
     def _bind(self) -> None:
         # the kernels' array arguments, fixed: the arrays are changed in place, never replaced

@@ -117,3 +117,24 @@ def test_bad_arguments() -> None:
             BatchSystem(chain(), 2).advance(0.01, 1, method)
     with pytest.raises(ValueError, match="dt"):
         BatchSystem(chain(), 2).advance(-1.0)
+
+
+def test_serial_batches_leave_other_openmp_users_thread_count_alone() -> None:
+    """Reading numba's thread count starts its OpenMP pool, which resets the thread count torch
+    shares; a vector env whose batches run serially must not do that (a fresh process, since
+    this one's pool may have started already)."""
+    import subprocess
+    import sys
+    code = (
+        "import torch; torch.set_num_threads(1)\n"
+        "import gymnasium as gym, numpy as np, particle_env\n"
+        "assert torch.get_num_threads() == 1  # a training script reads it: torch's pool is up\n"
+        "envs = gym.make_vec('particle_env/ChainReach-v0', num_envs=4,\n"
+        "                    vectorization_mode='vector_entry_point')\n"
+        "print(torch.get_num_threads())\n"
+        "envs.reset(seed=0)\n"
+        "envs.step(np.zeros(envs.action_space.shape, dtype=np.float32))\n"
+        "print(torch.get_num_threads())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-2:] == ["1", "1"], out.stdout + out.stderr

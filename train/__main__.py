@@ -166,7 +166,7 @@ def train(args: Args) -> Path:
                         env_kwargs=cfg["env_kwargs"], normalize=norm, training=False)
     if isinstance(eval_env, VecNormalize):
         eval_env.norm_reward = False
-    # after the envs: building a numba-backed vector env resets torch's thread count
+    # after the envs: one that steps on numba's OpenMP pool resets torch's thread count
     torch.set_num_threads(args.threads)
 
     model = ALGOS[args.algo]("MlpPolicy", env, seed=args.seed, verbose=0, device="cpu",

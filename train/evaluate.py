@@ -194,7 +194,7 @@ def evaluate(path: str | Path, episodes: int = 100, seed: int = EVAL_SEED,
     out_dir = Path(out) if out is not None else model_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
     trained = load_policy(model_path, stats_path, env_id, env_kwargs, algo)
-    torch.set_num_threads(1)  # the env build above may have reset it
+    torch.set_num_threads(1)  # an env on numba's OpenMP pool would have reset it
     space = gym.make(env_id, **env_kwargs).action_space
     policies: dict[str, Policy] = {"trained": trained, "random": random_policy(space, seed)}
     scripted = CONTROLLERS.get(short_id(env_id))
