@@ -31,27 +31,51 @@ from .layout import (
 
 @inline_kernel
 def set_particle_forces(pp, g, flags, ctrl, Y, f):
-    """Set ``f`` to the forces that act on each particle alone, in one pass (see
-    ``particle_force``)."""
-    grav = flags[F_GRAVITY] != 0
-    drag = flags[F_DRAG] != 0
-    control = flags[F_CONTROL] != 0
-    magnetic = flags[F_MAGNETIC] != 0
+    """Set ``f`` to the forces that act on each particle alone, for every particle: the sum of
+    ``particle_force``, bitwise (the same terms in the same order), but one loop per force the
+    scene has. A loop free of tests runs faster than one that asks each particle which forces
+    exist while the scene fits in the cache (a gravity-only derivative took 1.4x as long); a
+    scene too large for it streams ``f`` once per loop, so the streamed kernels of
+    :mod:`sim.kernels.fused` call ``particle_force`` in one pass instead."""
     if f.shape[1] == 2:
-        for i in range(f.shape[0]):
-            particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, 2)
+        _set_particle_forces(pp, g, flags, ctrl, Y, f, 2)
     else:
-        for i in range(f.shape[0]):
-            particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, 3)
+        _set_particle_forces(pp, g, flags, ctrl, Y, f, 3)
+
+
+@inline_kernel
+def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
+    n = f.shape[0]
+    if flags[F_GRAVITY] != 0:
+        for i in range(n):
+            m = _gravity_mass(pp, i)
+            for a in range(d):
+                f[i, a] = 0.0 + m * g[a]
+    else:
+        for i in range(n):
+            for a in range(d):
+                f[i, a] = 0.0
+    if flags[F_DRAG] != 0:
+        for i in range(n):
+            k = pp[i, PP_DRAG]
+            for a in range(d):
+                f[i, a] -= k * Y[i, 1, a]
+    if flags[F_CONTROL] != 0:
+        for i in range(n):
+            for a in range(d):
+                f[i, a] += ctrl[i, a]
+    if flags[F_MAGNETIC] != 0:
+        for i in range(n):
+            _add_magnetic(pp, Y, f, i, d)
 
 
 @inline_kernel
 def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
     """Set ``f[i]`` to the forces on particle i alone: gravity m g (free particles only), drag
-    -k v, the control force u and the Lorentz force q v x B (``pp`` holds q B; in 2-D B is the
-    out-of-plane scalar). The flags say which forces the scene has: an absent force costs
-    nothing. ``d`` is a constant (2 or 3) once inlined, so the component loop unrolls."""
-    m = pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
+    -k v, the control force u and the Lorentz force q v x B (``_add_magnetic``). The flags say
+    which forces the scene has: an absent force costs nothing. ``d`` is a constant (2 or 3)
+    once inlined, so the component loop unrolls."""
+    m = _gravity_mass(pp, i)
     k = pp[i, PP_DRAG]
     for a in range(d):
         fa = 0.0
@@ -63,20 +87,33 @@ def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
             fa += ctrl[i, a]
         f[i, a] = fa
     if magnetic:
-        if d == 2:
-            qbz = pp[i, PP_QB + 2]
-            f[i, 0] += qbz * Y[i, 1, 1]
-            f[i, 1] -= qbz * Y[i, 1, 0]
-        else:
-            bx = pp[i, PP_QB]
-            by = pp[i, PP_QB + 1]
-            bz = pp[i, PP_QB + 2]
-            vx = Y[i, 1, 0]
-            vy = Y[i, 1, 1]
-            vz = Y[i, 1, 2]
-            f[i, 0] += vy * bz - vz * by
-            f[i, 1] += vz * bx - vx * bz
-            f[i, 2] += vx * by - vy * bx
+        _add_magnetic(pp, Y, f, i, d)
+
+
+@inline_kernel
+def _gravity_mass(pp, i):
+    """The mass gravity pulls on: 0 for a pinned particle (whose mass is inf)."""
+    return pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
+
+
+@inline_kernel
+def _add_magnetic(pp, Y, f, i, d):
+    """Add the Lorentz force q v x B on particle i (``pp`` holds q B; in 2-D B is the
+    out-of-plane scalar)."""
+    if d == 2:
+        qbz = pp[i, PP_QB + 2]
+        f[i, 0] += qbz * Y[i, 1, 1]
+        f[i, 1] -= qbz * Y[i, 1, 0]
+    else:
+        bx = pp[i, PP_QB]
+        by = pp[i, PP_QB + 1]
+        bz = pp[i, PP_QB + 2]
+        vx = Y[i, 1, 0]
+        vy = Y[i, 1, 1]
+        vz = Y[i, 1, 2]
+        f[i, 0] += vy * bz - vz * by
+        f[i, 1] += vz * bx - vx * bz
+        f[i, 2] += vx * by - vy * bx
 
 
 @inline_kernel

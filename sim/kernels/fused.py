@@ -15,7 +15,7 @@ Called through ``sim.kernels.integrate.advance_streamed``.
 """
 
 from .contact import add_listed_contacts, collide_particle, contact_force, contact_list
-from .forces import add_coupled_forces, particle_force, set_particle_forces
+from .forces import add_coupled_forces, particle_force
 from .jit import inline_kernel, kernel
 from .layout import (
     F_CONTROL,
@@ -48,7 +48,9 @@ def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
     T = work[W_TMP]
     A = N  # the accumulator: N is written element by element only after A is read
     lst = work[W_CONTACTS].reshape(S.size)
-    set_particle_forces(pp, g, flags, ctrl, S, f)
+    grav, drag, control, magnetic = _particle_flags(flags)
+    for i in range(S.shape[0]):  # one pass, see set_particle_forces
+        particle_force(pp, g, grav, drag, control, magnetic, ctrl, S, f, i, d)
     add_coupled_forces(t, S, field, sp_ij, sp_par, vort, f, fxv)
     if method == M_EULER:
         return _stage_axpy(h, False, True, S, S, N, f, pp, g, flags, ctrl, planes, h, max_abs, d)

@@ -71,14 +71,24 @@ def deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
 @inline_kernel
 def _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, d):
     """Add each particle's contact forces if ``tested``, then gather [v, f/m] (``d`` a constant
-    once inlined, so the component loops unroll)."""
-    for i in range(Y.shape[0]):
-        if tested:
+    once inlined, so the component loops unroll; the test is outside the loop, which then
+    runs faster)."""
+    if tested:
+        for i in range(Y.shape[0]):
             contact_force(pp, Y, Yc, planes, h, f, i, d)
-        minv = pp[i, PP_MINV]
-        for a in range(d):
-            D[i, 0, a] = Y[i, 1, a]
-            D[i, 1, a] = f[i, a] * minv
+            _gather(pp, Y, f, D, i, d)
+    else:
+        for i in range(Y.shape[0]):
+            _gather(pp, Y, f, D, i, d)
+
+
+@inline_kernel
+def _gather(pp, Y, f, D, i, d):
+    """D[i] = [v_i, f_i / m_i]."""
+    minv = pp[i, PP_MINV]
+    for a in range(d):
+        D[i, 0, a] = Y[i, 1, a]
+        D[i, 1, a] = f[i, a] * minv
 
 
 @kernel
