@@ -154,7 +154,7 @@ class ChainReachEnv(ParticleEnv):
             vals[key] = value
         if vals["mass"] != self.ranges["mass"][0]:
             pp = self._scene0["pp"].copy()
-            pp[:, PP_M], pp[:, PP_MINV] = vals["mass"], 1.0 / vals["mass"]
+            pp[PP_M], pp[PP_MINV] = vals["mass"], 1.0 / vals["mass"]
             start.pp = pp
         if (vals["stiffness"], vals["damping"]) != (self.ranges["stiffness"][0],
                                                     self.ranges["damping"][0]):

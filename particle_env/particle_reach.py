@@ -105,7 +105,7 @@ class ParticleReachEnv(ParticleEnv):
             if not (m > 0 and k >= 0 and np.isfinite(m) and np.isfinite(k)):
                 raise ValueError(f"mass must be > 0 and drag >= 0, got {m!r}, {k!r}")
             pp = self._scene0["pp"].copy()
-            pp[:, PP_M], pp[:, PP_MINV], pp[:, PP_DRAG] = m, 1.0 / m, k
+            pp[PP_M], pp[PP_MINV], pp[PP_DRAG] = m, 1.0 / m, k
             start.pp = pp
         return start
 

@@ -105,7 +105,7 @@ class VortexNavEnv(ParticleEnv):
         start = Start(x=x, v=np.zeros((1, 2)), target=self._target_option(options, target))
         if B != self.field_range[0]:
             pp = self._scene0["pp"].copy()
-            pp[:, PP_QB + 2] = self.charge * B
+            pp[PP_QB + 2] = self.charge * B
             start.pp = pp
         if mag != self.vortex_range[0]:
             vort = self._scene0["vort"].copy()

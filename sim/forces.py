@@ -84,7 +84,7 @@ class ViscousDrag(Force):
         ck.per_item("k", self.k, x.shape[0])
 
     def pack(self, scene: PackedScene) -> None:
-        scene.pp[:, PP_DRAG] += ck.per_item("k", self.k, scene.n)
+        scene.pp[PP_DRAG] += ck.per_item("k", self.k, scene.n)
         scene.flags[F_DRAG] = 1
 
 
@@ -187,7 +187,7 @@ class MagneticField(Force):
 
     def pack(self, scene: PackedScene) -> None:
         q = ck.per_item("q", self.q, scene.n)
-        scene.pp[:, PP_QB:PP_QB + 3] += q[:, None] * self.B[None, :]
+        scene.pp[PP_QB:PP_QB + 3] += self.B[:, None] * q[None, :]
         scene.flags[F_MAGNETIC] = 1
 
 

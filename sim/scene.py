@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .kernels.layout import N_FLAGS, PL_COLS, PP_COLS, PP_M, PP_MINV, SP_COLS, VX_COLS, WORK_ROWS
+from .kernels.layout import N_FLAGS, PL_COLS, PP_M, PP_MINV, PP_ROWS, SP_COLS, VX_COLS, WORK_ROWS
 
 
 @dataclass
@@ -30,10 +30,10 @@ class PackedScene:
     @classmethod
     def empty(cls, m: np.ndarray, d: int) -> PackedScene:
         n = m.shape[0]
-        pp = np.zeros((n, PP_COLS))
-        pp[:, PP_M] = m
+        pp = np.zeros((PP_ROWS, n))
+        pp[PP_M] = m
         with np.errstate(divide="ignore"):
-            pp[:, PP_MINV] = np.where(np.isinf(m), 0.0, 1.0 / m)
+            pp[PP_MINV] = np.where(np.isinf(m), 0.0, 1.0 / m)
         return cls(n=n, d=d, pp=pp)
 
     def add_rows(self, name: str, rows: np.ndarray) -> None:

@@ -46,8 +46,8 @@ BOUND_TEXT = {
 def modal_rates(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per free particle: the oscillation bound omega (rad/s) and damping rate gamma (1/s)."""
-    n = pp.shape[0]
-    minv = pp[:, PP_MINV]
+    n = pp.shape[1]
+    minv = pp[PP_MINV]
     # Gershgorin row sums of M^-1 K: every spring at i on the diagonal, and once more for each
     # spring whose other end is free (a pinned end contributes no off-diagonal entry)
     ks_sum = np.zeros(n)
@@ -56,11 +56,11 @@ def modal_rates(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
         weight = 1.0 + (minv[sp_ij[:, other]] > 0)
         np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[:, SP_KS])
         np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[:, SP_KD])
-    qb = pp[:, PP_QB + 2] if d == 2 else pp[:, PP_QB:PP_QB + 3]
-    cyclotron = np.abs(qb) if d == 2 else np.linalg.norm(qb, axis=1)
+    qb = pp[PP_QB + 2] if d == 2 else pp[PP_QB:PP_QB + 3]
+    cyclotron = np.abs(qb) if d == 2 else np.linalg.norm(qb, axis=0)
     free = minv > 0
     omega = np.sqrt(ks_sum[free] * minv[free]) + cyclotron[free] * minv[free]
-    gamma = (pp[free, PP_DRAG] + kd_sum[free]) * minv[free]
+    gamma = (pp[PP_DRAG, free] + kd_sum[free]) * minv[free]
     return omega, gamma
 
 

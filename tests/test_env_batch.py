@@ -26,7 +26,7 @@ def randomised(B: int, seed: int = 0, **kw: int) -> BatchSystem:
     bs = BatchSystem(chain(), B, **kw)
     bs.Y[:, :, 1] = rng.normal(size=bs.Y[:, :, 1].shape)
     bs.ctrl[:] = rng.normal(size=bs.ctrl.shape)
-    bs.pp[:, :, PP_DRAG] = rng.uniform(0.0, 0.2, size=(B, 1))
+    bs.pp[:, PP_DRAG] = rng.uniform(0.0, 0.2, size=(B, 1))
     bs.sp_par[:, :, SP_KS] = rng.uniform(50.0, 400.0, size=(B, 1))
     return bs
 

@@ -77,7 +77,7 @@ def _in_contact(ps: sim.ParticleSystem) -> list[int]:
         for p in planes:
             normal, point = p[PL_N:PL_N + ps.dim], p[PL_P:PL_P + ps.dim]
             dist, vn = (ps.x[i] - point) @ normal, ps.v[i] @ normal
-            if pp[i, PP_MINV] > 0 and abs(dist) < p[PL_EPS] and abs(vn) < p[PL_REST]:
+            if pp[PP_MINV, i] > 0 and abs(dist) < p[PL_EPS] and abs(vn) < p[PL_REST]:
                 found.append(i)
                 break
     return found

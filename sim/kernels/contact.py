@@ -34,7 +34,7 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
     particle but never reverse it (h = 0 means no cap). A particle at rest along the plane stays
     at rest while |F_T| <= kf (-N . F) (static friction).
     """
-    if pp[i, PP_MINV] == 0.0:
+    if pp[PP_MINV, i] == 0.0:
         return
     for p in range(planes.shape[0]):
         vrest = planes[p, PL_REST]
@@ -63,7 +63,7 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
         if vt > STICK_FRACTION * vrest:
             mag = fmax
             if h > 0.0:
-                mag = min(fmax, pp[i, PP_M] * vt / h)
+                mag = min(fmax, pp[PP_M, i] * vt / h)
             for a in range(d):
                 f[i, a] -= mag * (Y[i, 1, a] - vn * planes[p, PL_N + a]) / vt
         else:
@@ -94,7 +94,7 @@ def contact_list(pp, Yc, planes, out):
 def _contact_list(pp, Yc, planes, out, d):
     count = 0
     for i in range(Yc.shape[0]):
-        if pp[i, PP_MINV] == 0.0:
+        if pp[PP_MINV, i] == 0.0:
             continue
         for p in range(planes.shape[0]):
             dist, vn = _dist_vn(Yc, i, planes, p, d)
@@ -152,7 +152,7 @@ def _collide(pp, Y, Y0, planes, f, h, d):
 @inline_kernel
 def collide_particle(pp, Y, Y0, planes, f, h, i, d):
     """``collide`` for particle i alone (``d`` a constant once inlined): the planes in order."""
-    if pp[i, PP_MINV] == 0.0:
+    if pp[PP_MINV, i] == 0.0:
         return
     for p in range(planes.shape[0]):
         eps = planes[p, PL_EPS]
@@ -166,7 +166,7 @@ def collide_particle(pp, Y, Y0, planes, f, h, i, d):
             an = 0.0  # normal acceleration from the forces
             for a in range(d):
                 an += f[i, a] * planes[p, PL_N + a]
-            an *= pp[i, PP_MINV]
+            an *= pp[PP_MINV, i]
             vin2 = vn * vn
             if dist < 0.0:
                 vin2 = max(0.0, vin2 - 2.0 * an * dist)

@@ -57,7 +57,7 @@ def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
                 f[i, a] = 0.0
     if flags[F_DRAG] != 0:
         for i in range(n):
-            k = pp[i, PP_DRAG]
+            k = pp[PP_DRAG, i]
             for a in range(d):
                 f[i, a] -= k * Y[i, 1, a]
     if flags[F_CONTROL] != 0:
@@ -76,7 +76,7 @@ def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
     which forces the scene has: an absent force costs nothing. ``d`` is a constant (2 or 3)
     once inlined, so the component loop unrolls."""
     m = _gravity_mass(pp, i)
-    k = pp[i, PP_DRAG]
+    k = pp[PP_DRAG, i]
     for a in range(d):
         fa = 0.0
         if grav:
@@ -93,7 +93,7 @@ def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
 @inline_kernel
 def _gravity_mass(pp, i):
     """The mass gravity pulls on: 0 for a pinned particle (whose mass is inf)."""
-    return pp[i, PP_M] if pp[i, PP_MINV] > 0.0 else 0.0
+    return pp[PP_M, i] if pp[PP_MINV, i] > 0.0 else 0.0
 
 
 @inline_kernel
@@ -101,13 +101,13 @@ def _add_magnetic(pp, Y, f, i, d):
     """Add the Lorentz force q v x B on particle i (``pp`` holds q B; in 2-D B is the
     out-of-plane scalar)."""
     if d == 2:
-        qbz = pp[i, PP_QB + 2]
+        qbz = pp[PP_QB + 2, i]
         f[i, 0] += qbz * Y[i, 1, 1]
         f[i, 1] -= qbz * Y[i, 1, 0]
     else:
-        bx = pp[i, PP_QB]
-        by = pp[i, PP_QB + 1]
-        bz = pp[i, PP_QB + 2]
+        bx = pp[PP_QB, i]
+        by = pp[PP_QB + 1, i]
+        bz = pp[PP_QB + 2, i]
         vx = Y[i, 1, 0]
         vy = Y[i, 1, 1]
         vz = Y[i, 1, 2]

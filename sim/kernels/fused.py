@@ -98,7 +98,7 @@ def _stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, m
     for i in range(T.shape[0]):
         if contacts:
             contact_force(pp, T, S, planes, h, f, i, d)
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             kx = T[i, 1, a]
             out[i, 0, a] = S[i, 0, a] + c * kx
@@ -117,7 +117,7 @@ def _stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
     for i in range(S.shape[0]):
         if contacts:
             contact_force(pp, S, S, planes, h, f, i, d)
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             v = S[i, 1, a] + c * (f[i, a] * minv)
             out[i, 1, a] = v
@@ -132,7 +132,7 @@ def _stage_rk4(first, c, T, S, out, A, f, pp, g, flags, ctrl, d):
     """RK4 stages 1-3: A = k (the first) or A + 2 k; out = S + c k; refresh."""
     grav, drag, control, magnetic = _particle_flags(flags)
     for i in range(T.shape[0]):
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             kx = T[i, 1, a]
             kv = f[i, a] * minv
@@ -152,7 +152,7 @@ def _stage_rk4_last(c, T, S, out, A, f, pp, planes, h, max_abs, d):
     """RK4 stage 4: out = S + c (A + k) with c = h / 6, i.e. S + h (k1 + 2 k2 + 2 k3 + k4) / 6;
     last pass."""
     for i in range(T.shape[0]):
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             out[i, 0, a] = S[i, 0, a] + c * (A[i, 0, a] + T[i, 1, a])
             out[i, 1, a] = S[i, 1, a] + c * (A[i, 1, a] + f[i, a] * minv)
@@ -167,7 +167,7 @@ def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
     grav, drag, control, magnetic = _particle_flags(flags)
     hh = 0.5 * h * h
     for i in range(S.shape[0]):
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             kv = f[i, a] * minv
             A[i, 1, a] = kv
@@ -180,7 +180,7 @@ def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
 def _stage_verlet_correct(h, T, S, out, A, f, pp, planes, max_abs, d):
     """out = [T_x, v + h/2 (a0 + a1)]; last pass."""
     for i in range(T.shape[0]):
-        minv = pp[i, PP_MINV]
+        minv = pp[PP_MINV, i]
         for a in range(d):
             out[i, 0, a] = T[i, 0, a]
             out[i, 1, a] = S[i, 1, a] + 0.5 * h * (A[i, 1, a] + f[i, a] * minv)

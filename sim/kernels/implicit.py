@@ -51,11 +51,11 @@ def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
     """out = A P with A = M - h dF/dv - h^2 dF/dx, rows of pinned particles zeroed."""
     n, d = P.shape
     for i in range(n):
-        if pp[i, PP_MINV] == 0.0:
+        if pp[PP_MINV, i] == 0.0:
             for a in range(d):
                 out[i, a] = 0.0
         else:
-            c = pp[i, PP_M] + h * pp[i, PP_DRAG]
+            c = pp[PP_M, i] + h * pp[PP_DRAG, i]
             for a in range(d):
                 out[i, a] = c * P[i, a]
     h2 = h * h
@@ -73,9 +73,9 @@ def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
         for a in range(d):
             dpa = P[i, a] - P[j, a]
             val = ca * udp * u[a] + h2 * ktr * (dpa - udp * u[a])
-            if pp[i, PP_MINV] != 0.0:
+            if pp[PP_MINV, i] != 0.0:
                 out[i, a] += val
-            if pp[j, PP_MINV] != 0.0:
+            if pp[PP_MINV, j] != 0.0:
                 out[j, a] -= val
 
 
@@ -104,7 +104,7 @@ def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
     """Jacobi preconditioner: the diagonal of A (1 on pinned rows)."""
     n, d = diag.shape
     for i in range(n):
-        c = pp[i, PP_M] + h * pp[i, PP_DRAG] if pp[i, PP_MINV] != 0.0 else 1.0
+        c = pp[PP_M, i] + h * pp[PP_DRAG, i] if pp[PP_MINV, i] != 0.0 else 1.0
         for a in range(d):
             diag[i, a] = c
     h2 = h * h
@@ -113,7 +113,7 @@ def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
         for a in range(d):
             val = (h * kd + h2 * kax) * u[a] * u[a] + h2 * ktr * (1.0 - u[a] * u[a])
             for e in (sp_ij[s, 0], sp_ij[s, 1]):
-                if pp[e, PP_MINV] != 0.0:
+                if pp[PP_MINV, e] != 0.0:
                     diag[e, a] += val
 
 
@@ -150,7 +150,7 @@ def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
     # b = h (f0 + h dF/dx v0), filtered
     _stiffness_times(Y, sp_ij, sp_par, v0, b, u)
     for i in range(n):
-        free = pp[i, PP_MINV] != 0.0
+        free = pp[PP_MINV, i] != 0.0
         for a in range(d):
             b[i, a] = h * (f0[i, a] + h * b[i, a]) if free else 0.0
     _diagonal(Y, h, pp, sp_ij, sp_par, diag, u)
@@ -187,7 +187,7 @@ def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
                 p[i, a] = z[i, a] + beta * p[i, a]
         it += 1
     for i in range(n):
-        if pp[i, PP_MINV] == 0.0:
+        if pp[PP_MINV, i] == 0.0:
             continue
         for a in range(d):
             Y[i, 1, a] += dv[i, a]

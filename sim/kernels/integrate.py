@@ -85,7 +85,7 @@ def _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, d):
 @inline_kernel
 def _gather(pp, Y, f, D, i, d):
     """D[i] = [v_i, f_i / m_i]."""
-    minv = pp[i, PP_MINV]
+    minv = pp[PP_MINV, i]
     for a in range(d):
         D[i, 0, a] = Y[i, 1, a]
         D[i, 1, a] = f[i, a] * minv

@@ -4,7 +4,8 @@ A scene is packed into a handful of plain arrays so that one compiled call advan
 
 - ``Y``      ``(n, 2, d)`` state: ``Y[i, 0]`` = x_i, ``Y[i, 1]`` = v_i; its flat form is the solver
   interface's ``[x1, v1, x2, v2, ...]``.
-- ``pp``     ``(n, PP_COLS)`` per-particle parameters (columns below).
+- ``pp``     ``(PP_ROWS, n)`` per-particle parameters, a row per parameter (below): a loop over
+  the particles reads only the parameters it uses, contiguously.
 - ``g``      ``(3,)`` gravitational acceleration (m/s^2); only the first ``d`` entries are used.
 - ``flags``  ``(N_FLAGS,)`` int64 switches: a force whose flag is 0 costs nothing.
 - ``ctrl``   ``(n, d)`` control force (N), set from outside between steps.
@@ -18,12 +19,12 @@ numba freezes these integers into the compiled kernels; ``sim.kernels._cache`` d
 kernels whenever any file here changes.
 """
 
-# per-particle columns of ``pp``
+# rows of ``pp`` (one entry per particle each)
 PP_M = 0  # mass (kg), inf for a pinned particle
 PP_MINV = 1  # inverse mass (1/kg), 0 for a pinned particle
 PP_DRAG = 2  # viscous drag coefficient k (kg/s), f = -k v
-PP_QB = 3  # q*B (C*T), three columns; in 2-D only the out-of-plane column PP_QB + 2 is used
-PP_COLS = 6
+PP_QB = 3  # q*B (C*T), three rows; in 2-D only the out-of-plane row PP_QB + 2 is used
+PP_ROWS = 6
 
 # switches in ``flags``
 F_GRAVITY = 0
