@@ -18,6 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from . import aligned
 from .kernels import batch as kbatch
 from .system import ADAPTIVE_METHODS, METHOD_CODES, METHODS, ParticleSystem, _check_dt
 
@@ -57,7 +58,7 @@ class BatchSystem:
         field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template.kernel_args
 
         def rep(a: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(np.repeat(a[None], num, axis=0))
+            return aligned.copy(np.repeat(a[None], num, axis=0))
 
         self.template = template
         self.num = num
@@ -71,12 +72,12 @@ class BatchSystem:
         self.sp_ij = sp_ij.copy()
         self.pp = rep(pp)
         self.g = rep(g)
-        self.ctrl = np.zeros((num, *ctrl.shape))
+        self.ctrl = aligned.zeros((num, *ctrl.shape))
         self.sp_par = rep(sp_par)
         self.vort = rep(vort)
         self.planes = rep(planes)
-        self.work = np.zeros((num, *work.shape))
-        self.fxv = np.zeros((num, *fxv.shape))
+        self.work = aligned.zeros((num, *work.shape))
+        self.fxv = aligned.zeros((num, *fxv.shape))
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
         self._owner: ParticleSystem | None = None
         self._threads = int(threads) if threads is not None else None

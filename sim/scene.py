@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from . import aligned
 from .kernels.layout import N_FLAGS, PL_COLS, PP_M, PP_MINV, PP_ROWS, SP_COLS, VX_COLS, WORK_ROWS
 
 
@@ -30,7 +31,7 @@ class PackedScene:
     @classmethod
     def empty(cls, m: np.ndarray, d: int) -> PackedScene:
         n = m.shape[0]
-        pp = np.zeros((PP_ROWS, n))
+        pp = aligned.zeros((PP_ROWS, n))
         pp[PP_M] = m
         with np.errstate(divide="ignore"):
             pp[PP_MINV] = np.where(np.isinf(m), 0.0, 1.0 / m)
@@ -42,4 +43,5 @@ class PackedScene:
 
     def work(self) -> tuple[np.ndarray, np.ndarray]:
         """Fresh scratch: ``work`` ``(WORK_ROWS, n, 2, d)`` and ``fxv`` ``(3, n, d)``."""
-        return np.zeros((WORK_ROWS, self.n, 2, self.d)), np.zeros((3, self.n, self.d))
+        return (aligned.zeros((WORK_ROWS, self.n, 2, self.d)),
+                aligned.zeros((3, self.n, self.d)))

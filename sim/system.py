@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import _checks as ck
+from . import aligned
 from .errors import DivergenceError
 from .forces import Force
 from .kernels import adaptive as kadapt
@@ -99,11 +100,11 @@ class ParticleSystem:
         self.t = ck.real("t", t)
         self.max_abs = ck.positive("max_abs", max_abs)
         self._m = m_arr
-        self._y = np.empty(self.state_dim)
+        self._y = aligned.empty(self.state_dim)
         self._Y = self._y.reshape(n, 2, d)
         self._Y[:, 0] = x_arr
         self._Y[:, 1] = v_arr
-        self._control = np.zeros((n, d))
+        self._control = aligned.zeros((n, d))
         self._forces: list[Force] = []
         self._planes: list[Plane] = []
         self._scene: PackedScene | None = None

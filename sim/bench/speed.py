@@ -113,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
     args = parser.parse_args(argv)
-    repeats = 3 if args.quick else 7
+    # many short samples (10-30 ms each for RK4): the median then ignores the bursts in which
+    # another tenant of this shared machine takes the memory bus or the core
+    repeats = 5 if args.quick else 21
     sizes = [8, 1024] if args.quick else [8, 1024, 100_000]
     methods = [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS]
 
@@ -123,9 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     for method in methods:
         row = []
         for n in sizes:
-            steps = max(20, min(20_000, 2_000_000 // n))
-            if args.quick:
-                steps = max(10, steps // 10)
+            steps = 2 * max(3, min(10_000, 250_000 // n))  # even: the streamed kernels
+            # alternate two state buffers and copy back after an odd count
             row.append(ns_per_particle_step(chain_scene(n), method, steps, repeats))
         print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row))
 
@@ -138,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     print("\nWhat a scene pays for (rk4, n = 1024, ns per particle-step; ratios are medians of "
           "per-repeat ratios, the scenes timed in turn)")
     n = 1024
-    steps = 200 if args.quick else 2000
+    steps = 200
+    repeats = 15 if args.quick else 51
     scenes = {
         "gravity only": chain_scene(n, springs=False, drag=False, floor=False),
         "gravity + floor": chain_scene(n, springs=False, drag=False),
