@@ -1,6 +1,8 @@
 """Speed of the simulator: ``python -m sim.bench speed [--quick]``.
 
-Prints, measured in one run (medians of repeats, after compilation):
+Prints, measured in one run (medians of repeats, after compilation; the cells of each table are
+timed in turn, round by round, so that the shared machine's busy spells hit them all alike):
+- a check of the machine's own speed before and after the first table (see ``machine_check``);
 - ns per particle-step of every method on a chain with gravity, drag, springs and a floor, at
   n = 8, 1,024 and 100,000;
 - the wall time of one ``step`` call on a one-particle scene (Python overhead included);
@@ -18,8 +20,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import TypeVar
 
 import numpy as np
+from numba import njit
 
 import sim
 
@@ -56,30 +60,59 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def ns_per_particle_step(ps: sim.ParticleSystem, method: str, steps: int, repeats: int) -> float:
-    y0 = ps.get_state()
+K = TypeVar("K")
 
-    def go() -> None:
-        ps.set_state(y0)
-        ps.run(steps * 1e-4, 1e-4, method)
 
-    return _median_time(go, repeats) / (steps * ps.n) * 1e9
+def interleaved_cells(cells: dict[K, tuple[sim.ParticleSystem, str, int]],
+                      repeats: int) -> dict[K, list[float]]:
+    """ns per particle-step of every cell ``(scene, method, steps)`` in every repeat, from the
+    scene's state at the call. All cells are timed once per round, in turn, so that a busy
+    spell of the shared machine, which lasts seconds, hits a few rounds of every cell rather
+    than every round of a few cells; the medians then ignore it."""
+    starts = {key: ps.get_state() for key, (ps, _, _) in cells.items()}
+    out: dict[K, list[float]] = {key: [] for key in cells}
+    for rep in range(repeats + 1):  # the first round warms up
+        for key, (ps, method, steps) in cells.items():
+            ps.set_state(starts[key])
+            t0 = time.perf_counter()
+            ps.run(steps * 1e-4, 1e-4, method)
+            if rep:
+                out[key].append((time.perf_counter() - t0) / (steps * ps.n) * 1e9)
+    return out
 
 
 def interleaved_ns_per_particle_step(scenes: dict[str, sim.ParticleSystem], method: str,
                                      steps: int, repeats: int) -> dict[str, list[float]]:
-    """ns per particle-step of each scene in every repeat, the scenes timed in turn so that a
-    change in the machine's load hits them all alike."""
-    starts = {name: ps.get_state() for name, ps in scenes.items()}
-    out: dict[str, list[float]] = {name: [] for name in scenes}
-    for rep in range(repeats + 1):  # the first round warms up
-        for name, ps in scenes.items():
-            ps.set_state(starts[name])
-            t0 = time.perf_counter()
-            ps.run(steps * 1e-4, 1e-4, method)
-            if rep:
-                out[name].append((time.perf_counter() - t0) / (steps * ps.n) * 1e9)
-    return out
+    """``interleaved_cells`` of several scenes with one method and step count."""
+    cells = {name: (ps, method, steps) for name, ps in scenes.items()}
+    return interleaved_cells(cells, repeats)
+
+
+@njit(cache=True)
+def _dependent_chain(steps: int, x: float, a: float, b: float) -> float:
+    for _ in range(steps):
+        x = x * a + b  # each step waits for the one before: pure core speed
+    return x
+
+
+@njit(cache=True)
+def _triad(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
+    for i in range(a.shape[0]):
+        a[i] = b[i] + 0.5 * c[i]
+
+
+def machine_check() -> tuple[float, float]:
+    """How fast this machine is right now, independent of the simulator: ns per step of a
+    dependent multiply-add chain (the core) and GB/s of a triad over three 32 MB arrays (the
+    memory bus), medians of 5. A shared machine's busy spells show up here as well as in the
+    tables, which tells a slow machine from a slow kernel."""
+    steps = 2_000_000
+    a, b, c = np.zeros(4_000_000), np.ones(4_000_000), np.ones(4_000_000)
+    _dependent_chain(10, 1.0, 0.999999, 1e-6)
+    _triad(a, b, c)
+    core = _median_time(lambda: _dependent_chain(steps, 1.0, 0.999999, 1e-6), 5) / steps * 1e9
+    memory = 3 * a.nbytes / _median_time(lambda: _triad(a, b, c), 5) / 1e9
+    return core, memory
 
 
 def step_call_us(ps: sim.ParticleSystem, method: str, calls: int, repeats: int) -> float:
@@ -120,15 +153,21 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS]
 
     print(f"sim {sim.__version__} on {os.cpu_count()} cores; medians of {repeats} repeats\n")
+    checks = [machine_check()]
     print("ns per particle-step, chain scene (gravity, drag, springs, floor), 2-D")
     print(f"{'method':<18}" + "".join(f"{'n=' + str(n):>12}" for n in sizes))
+    # an even number of steps: the streamed kernels alternate two state buffers and copy back
+    # after an odd count
+    cells = {(method, n): (chain_scene(n), method, 2 * max(3, min(10_000, 250_000 // n)))
+             for method in methods for n in sizes}
+    table = interleaved_cells(cells, repeats)
     for method in methods:
-        row = []
-        for n in sizes:
-            steps = 2 * max(3, min(10_000, 250_000 // n))  # even: the streamed kernels
-            # alternate two state buffers and copy back after an odd count
-            row.append(ns_per_particle_step(chain_scene(n), method, steps, repeats))
+        row = [statistics.median(table[method, n]) for n in sizes]
         print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row))
+    checks.append(machine_check())
+    print("\nMachine check before / after the table (not the simulator): dependent multiply-add "
+          + " / ".join(f"{c:.2f}" for c, _ in checks) + " ns, triad memory bandwidth "
+          + " / ".join(f"{m:.1f}" for _, m in checks) + " GB/s")
 
     print("\nOne step() call, n = 1 (us, Python overhead included)")
     one = sim.ParticleSystem([[0.0, 1.0]])
