@@ -44,11 +44,12 @@ def test_quick_report_prints_every_method_and_each_scene_ratio(
     assert float(ratios["full chain scene"]) == 1.0
     assert 0 < float(ratios["gravity only"]) < 1
     assert re.search(r"warm numba cache\s+[\d.]+", text)
-    pair = r"[\d.]+ / [\d.]+"
-    assert re.search(rf"multiply-add {pair} ns, triad memory bandwidth {pair} GB/s", text)
+    assert re.search(r"in-cache triad took [\d.]+ ns per element \(median; fastest round [\d.]+\)",
+                     text)
+    assert re.search(r"memory bandwidth before / after the table [\d.]+ / [\d.]+ GB/s", text)
 
 
 def test_machine_check_measures_a_plausible_core_and_memory_speed() -> None:
-    core, memory = speed.machine_check()
-    assert 0.05 < core < 50.0  # ns per dependent multiply-add: 1-10 cycles at 0.2-5 GHz
+    core, memory = speed.core_timer()(), speed.memory_gbs()
+    assert 0.01 < core < 20.0  # ns per element: 0.05-4 cycles at 0.2-5 GHz
     assert 0.1 < memory < 1000.0  # GB/s

@@ -2,7 +2,7 @@
 
 Prints, measured in one run (medians of repeats, after compilation; the cells of each table are
 timed in turn, round by round, so that the shared machine's busy spells hit them all alike):
-- a check of the machine's own speed before and after the first table (see ``machine_check``);
+- a check of the machine's own speed during the first table (``core_timer``, ``memory_gbs``);
 - ns per particle-step of every method on a chain with gravity, drag, springs and a floor, at
   n = 8, 1,024 and 100,000;
 - the wall time of one ``step`` call on a one-particle scene (Python overhead included);
@@ -20,12 +20,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from typing import TypeVar
 
 import numpy as np
 from numba import njit
 
 import sim
+from sim import aligned
 
 
 def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
@@ -63,36 +65,46 @@ def _median_time(fn, repeats: int) -> float:
 K = TypeVar("K")
 
 
-def interleaved_cells(cells: dict[K, tuple[sim.ParticleSystem, str, int]],
-                      repeats: int) -> dict[K, list[float]]:
-    """ns per particle-step of every cell ``(scene, method, steps)`` in every repeat, from the
-    scene's state at the call. All cells are timed once per round, in turn, so that a busy
-    spell of the shared machine, which lasts seconds, hits a few rounds of every cell rather
-    than every round of a few cells; the medians then ignore it."""
-    starts = {key: ps.get_state() for key, (ps, _, _) in cells.items()}
-    out: dict[K, list[float]] = {key: [] for key in cells}
+def scene_timer(ps: sim.ParticleSystem, method: str, steps: int) -> Callable[[], float]:
+    """A timer that runs ``steps`` steps of ``ps`` from its state now and returns ns per
+    particle-step."""
+    start = ps.get_state()
+
+    def timed() -> float:
+        ps.set_state(start)
+        t0 = time.perf_counter()
+        ps.run(steps * 1e-4, 1e-4, method)
+        return (time.perf_counter() - t0) / (steps * ps.n) * 1e9
+
+    return timed
+
+
+def interleaved(timers: dict[K, Callable[[], float]], repeats: int) -> dict[K, list[float]]:
+    """Every timer's result in every repeat. All timers run once per round, in turn, so that a
+    busy spell of the shared machine, which lasts seconds, hits a few rounds of every timer
+    rather than every round of a few; the medians then ignore it."""
+    out: dict[K, list[float]] = {key: [] for key in timers}
     for rep in range(repeats + 1):  # the first round warms up
-        for key, (ps, method, steps) in cells.items():
-            ps.set_state(starts[key])
-            t0 = time.perf_counter()
-            ps.run(steps * 1e-4, 1e-4, method)
+        for key, timed in timers.items():
+            value = timed()
             if rep:
-                out[key].append((time.perf_counter() - t0) / (steps * ps.n) * 1e9)
+                out[key].append(value)
     return out
 
 
 def interleaved_ns_per_particle_step(scenes: dict[str, sim.ParticleSystem], method: str,
                                      steps: int, repeats: int) -> dict[str, list[float]]:
-    """``interleaved_cells`` of several scenes with one method and step count."""
-    cells = {name: (ps, method, steps) for name, ps in scenes.items()}
-    return interleaved_cells(cells, repeats)
+    """ns per particle-step of several scenes with one method and step count, ``interleaved``."""
+    return interleaved({name: scene_timer(ps, method, steps) for name, ps in scenes.items()},
+                       repeats)
 
 
 @njit(cache=True)
-def _dependent_chain(steps: int, x: float, a: float, b: float) -> float:
-    for _ in range(steps):
-        x = x * a + b  # each step waits for the one before: pure core speed
-    return x
+def _cached_triads(a: np.ndarray, b: np.ndarray, c: np.ndarray, reps: int) -> None:
+    for _ in range(reps):
+        for i in range(a.shape[0]):
+            a[i] = b[i] + 0.5 * c[i]
+        b[0] = a[-1]  # so that the rounds cannot be merged
 
 
 @njit(cache=True)
@@ -101,18 +113,27 @@ def _triad(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
         a[i] = b[i] + 0.5 * c[i]
 
 
-def machine_check() -> tuple[float, float]:
-    """How fast this machine is right now, independent of the simulator: ns per step of a
-    dependent multiply-add chain (the core) and GB/s of a triad over three 32 MB arrays (the
-    memory bus), medians of 5. A shared machine's busy spells show up here as well as in the
-    tables, which tells a slow machine from a slow kernel."""
-    steps = 2_000_000
+def core_timer(reps: int = 2_000) -> Callable[[], float]:
+    """A timer of the core alone, independent of the simulator: ns per element of a
+    vectorised triad over three 4 KB arrays, which stay in the L1 cache (the load, store and
+    arithmetic units the kernels use, without memory). Timed among the simulator's cells it
+    shows the machine's own speed during the table, which tells a slow machine from a slow
+    kernel."""
+    a, b, c = aligned.zeros(512), aligned.zeros(512) + 1.0, aligned.zeros(512) + 1.0
+    _cached_triads(a, b, c, 1)
+
+    def timed() -> float:
+        t0 = time.perf_counter()
+        _cached_triads(a, b, c, reps)
+        return (time.perf_counter() - t0) / (reps * a.shape[0]) * 1e9
+
+    return timed
+
+
+def memory_gbs() -> float:
+    """GB/s of a triad over three 32 MB arrays (the memory bus), median of 5."""
     a, b, c = np.zeros(4_000_000), np.ones(4_000_000), np.ones(4_000_000)
-    _dependent_chain(10, 1.0, 0.999999, 1e-6)
-    _triad(a, b, c)
-    core = _median_time(lambda: _dependent_chain(steps, 1.0, 0.999999, 1e-6), 5) / steps * 1e9
-    memory = 3 * a.nbytes / _median_time(lambda: _triad(a, b, c), 5) / 1e9
-    return core, memory
+    return 3 * a.nbytes / _median_time(lambda: _triad(a, b, c), 5) / 1e9
 
 
 def step_call_us(ps: sim.ParticleSystem, method: str, calls: int, repeats: int) -> float:
@@ -153,21 +174,26 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS]
 
     print(f"sim {sim.__version__} on {os.cpu_count()} cores; medians of {repeats} repeats\n")
-    checks = [machine_check()]
+    bus = [memory_gbs()]
     print("ns per particle-step, chain scene (gravity, drag, springs, floor), 2-D")
     print(f"{'method':<18}" + "".join(f"{'n=' + str(n):>12}" for n in sizes))
     # an even number of steps: the streamed kernels alternate two state buffers and copy back
     # after an odd count
-    cells = {(method, n): (chain_scene(n), method, 2 * max(3, min(10_000, 250_000 // n)))
-             for method in methods for n in sizes}
-    table = interleaved_cells(cells, repeats)
+    timers: dict[object, Callable[[], float]] = {
+        (method, n): scene_timer(chain_scene(n), method, 2 * max(3, min(10_000, 250_000 // n)))
+        for method in methods for n in sizes}
+    timers["core"] = core_timer()
+    table = interleaved(timers, repeats)
     for method in methods:
         row = [statistics.median(table[method, n]) for n in sizes]
         print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row))
-    checks.append(machine_check())
-    print("\nMachine check before / after the table (not the simulator): dependent multiply-add "
-          + " / ".join(f"{c:.2f}" for c, _ in checks) + " ns, triad memory bandwidth "
-          + " / ".join(f"{m:.1f}" for _, m in checks) + " GB/s")
+    bus.append(memory_gbs())
+    core = table["core"]
+    print("\nMachine check, not the simulator: an in-cache triad took "
+          f"{statistics.median(core):.3f} ns per element (median; fastest round "
+          f"{min(core):.3f}) timed in turn with the "
+          f"table's cells; memory bandwidth before / after the table {bus[0]:.1f} / {bus[1]:.1f}"
+          " GB/s")
 
     print("\nOne step() call, n = 1 (us, Python overhead included)")
     one = sim.ParticleSystem([[0.0, 1.0]])
