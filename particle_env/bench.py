@@ -1,6 +1,7 @@
 """Speed of the particle envs, side by side with MuJoCo's Reacher-v5 when installed.
 
-``python -m particle_env.bench [--quick]`` prints env steps per second (medians over repeats) for
+``python -m particle_env.bench [--quick]`` prints env steps per second (medians over rounds in
+which every measurement runs once, in turn: see ``sim.bench.timing``) for
 a single env of each task, the native vector env at N = 1, 64, 256, 1024, the bare batched
 simulation it runs on, the vector env's overhead over it, Reacher-v5 (single and
 ``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make`` time with a cold and a
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -19,6 +21,8 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
+from sim.bench.timing import interleaved, paired_ratio
 
 VECTOR_NS = (1, 64, 256, 1024)
 MAKE_SNIPPET = """
@@ -45,7 +49,20 @@ def median_rate(fn: Callable[[int], None], calls: int, repeats: int) -> float:
     return calls / float(np.median(times))
 
 
-def single_env_rate(env_id: str, steps: int, repeats: int) -> float:
+def rate_timer(fn: Callable[[int], None], calls: int, per_call: int) -> Callable[[], float]:
+    """A timer of one sample: ``fn(k)`` for k in range(calls); returns env steps per second,
+    ``per_call`` env steps per call."""
+
+    def timed() -> float:
+        t = time.perf_counter()
+        for k in range(calls):
+            fn(k)
+        return calls * per_call / (time.perf_counter() - t)
+
+    return timed
+
+
+def single_env_timer(env_id: str, steps: int) -> Callable[[], float]:
     """Env steps per second of ``gymnasium.make(env_id)`` (with its default wrappers)."""
     import gymnasium as gym
 
@@ -59,7 +76,7 @@ def single_env_rate(env_id: str, steps: int, repeats: int) -> float:
         if terminated or truncated:
             env.reset()
 
-    return median_rate(step, steps, repeats)
+    return rate_timer(step, steps, 1)
 
 
 def parallel_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float, int]:
@@ -82,10 +99,11 @@ def parallel_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float
     return (float(np.median(rates[0])) * n, float(np.median(rates[1])) * n, par.threads)
 
 
-def vector_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float]:
-    """(vector env, bare batched sim) env steps per second at ``n`` copies, measured in
-    alternation so that both see the same machine load. The bare sim gets the same actions
-    (written straight into its control forces) from the same start states."""
+def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
+                                                            Callable[[], float]]:
+    """Timers of the vector env and of the bare batched sim at ``n`` copies, in env steps per
+    second. The bare sim gets the same actions (written straight into its control forces)
+    from the same start states."""
     import gymnasium as gym
 
     from sim.batch import BatchSystem
@@ -103,25 +121,22 @@ def vector_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, 
         batch.ctrl[:, rows, cols] = acts[k] * scale
         batch.advance_code(proto._h, proto.substeps, proto._code)
 
-    vec_rates, bare_rates = [], []
-    for _ in range(repeats):
-        vec_rates.append(median_rate(lambda k: venv.step(acts[k]), calls, 1) * n)
-        bare_rates.append(median_rate(bare, calls, 1) * n)
-    return float(np.median(vec_rates)), float(np.median(bare_rates))
+    return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
 
 
-def reacher_rates(steps: int, calls: int, repeats: int) -> tuple[float, float] | None:
-    """(single, sync vector of 64) env steps per second of Reacher-v5, None without mujoco."""
+def reacher_timers(steps: int, calls: int) -> tuple[Callable[[], float],
+                                                    Callable[[], float]] | None:
+    """Timers of Reacher-v5, single and a sync vector of 64 (env steps per second), None
+    without mujoco."""
     if importlib.util.find_spec("mujoco") is None:
         return None
     import gymnasium as gym
 
-    single = single_env_rate("Reacher-v5", steps, repeats)
+    single = single_env_timer("Reacher-v5", steps)
     venv = gym.make_vec("Reacher-v5", num_envs=64, vectorization_mode="sync")
     venv.reset(seed=0)
     acts = np.random.default_rng(0).uniform(-1, 1, (calls, 64, 2)).astype(np.float32)
-    vec = median_rate(lambda k: venv.step(acts[k]), calls, repeats) * 64
-    return single, vec
+    return single, rate_timer(lambda k: venv.step(acts[k]), calls, 64)
 
 
 def first_make_times() -> tuple[float, float]:
@@ -140,38 +155,49 @@ def first_make_times() -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m particle_env.bench", description=__doc__)
     parser.add_argument("--quick", action="store_true",
-                        help="fewer steps and repeats, no cold-cache make (about 20 s)")
+                        help="fewer steps and rounds, no cold-cache make (about 20 s)")
     args = parser.parse_args(argv)
     import particle_env
 
-    steps, calls, repeats = (2000, 20, 3) if args.quick else (10000, 100, 7)
-    env_steps = 8192 if args.quick else 65536  # per repeat of a vector env measurement
-    rows: list[tuple[str, str, str]] = []
-    singles = {}
-    for env_id in particle_env.ENV_IDS:
-        singles[env_id] = single_env_rate(env_id, steps, repeats)
-        rows.append((f"single {env_id.split('/')[1]}", f"{singles[env_id]:,.0f}", ""))
+    # short samples (10-60 ms), every one once per round, medians over the rounds
+    steps, rounds = (500, 5) if args.quick else (2000, 15)
+    env_steps = 4096 if args.quick else 8192  # per sample of a vector env
     chain = "particle_env/ChainReach-v0"
-    vec = {}
+    timers: dict[object, Callable[[], float]] = {}
+    for env_id in particle_env.ENV_IDS:
+        timers["single", env_id] = single_env_timer(env_id, steps)
     for n in VECTOR_NS:
-        # about the same number of env steps (and seconds) per repeat at every N
-        v, bare = vector_rates(chain, n, max(min(env_steps // n, steps // 5), 5), repeats)
-        vec[n] = v
-        rows.append((f"vector ChainReach N={n}", f"{v:,.0f}",
-                     f"bare sim {bare:,.0f}/s, overhead {bare / v - 1:+.0%}"))
-    ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), repeats)
+        # about the same number of env steps (and seconds) per sample at every N
+        calls = max(min(env_steps // n, steps // 5), 5)
+        timers["vector", n], timers["bare", n] = vector_timers(chain, n, calls)
+    reacher = reacher_timers(steps // 4, 20)
+    if reacher is not None:
+        timers["reacher", 1], timers["reacher", 64] = reacher
+    rates = interleaved(timers, rounds)
+
+    def med(key: object) -> float:
+        return statistics.median(rates[key])
+
+    rows: list[tuple[str, str, str]] = []
+    for env_id in particle_env.ENV_IDS:
+        rows.append((f"single {env_id.split('/')[1]}", f"{med(('single', env_id)):,.0f}", ""))
+    for n in VECTOR_NS:
+        overhead = paired_ratio(rates["bare", n], rates["vector", n]) - 1
+        rows.append((f"vector ChainReach N={n}", f"{med(('vector', n)):,.0f}",
+                     f"bare sim {med(('bare', n)):,.0f}/s, overhead {overhead:+.0%}"))
+    ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), 7)
     rows.append(("bare sim N=1024, prange", f"{par:,.0f}",
                  f"{threads} threads, back to back; serial {ser:,.0f}/s ({par / ser:.2f}x)"))
-    reacher = reacher_rates(steps, calls, repeats)
     if reacher is None:
         rows.append(("Reacher-v5 (MuJoCo)", "not installed",
                      'pip install "particle-gym[mujoco]" to compare'))
     else:
-        r1, r64 = reacher
-        rows.append(("single Reacher-v5", f"{r1:,.0f}",
-                     f"ChainReach single / Reacher = {singles[chain] / r1:.1f}x (target >= 3)"))
-        rows.append(("sync vector Reacher-v5 N=64", f"{r64:,.0f}",
-                     f"ChainReach N=256 / this = {vec[256] / r64:.1f}x (target >= 20)"))
+        single = paired_ratio(rates["single", chain], rates["reacher", 1])
+        vector = paired_ratio(rates["vector", 256], rates["reacher", 64])
+        rows.append(("single Reacher-v5", f"{med(('reacher', 1)):,.0f}",
+                     f"ChainReach single / Reacher = {single:.1f}x (target >= 3)"))
+        rows.append(("sync vector Reacher-v5 N=64", f"{med(('reacher', 64)):,.0f}",
+                     f"ChainReach N=256 / this = {vector:.1f}x (target >= 20)"))
     if args.quick:
         rows.append(("first make, cold / warm cache", "skipped", "(--quick)"))
     else:
@@ -184,8 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * (w0 + w1 + 40))
     for name, value, note in rows:
         print(f"{name:<{w0}}  {value:>{w1}}  {note}")
-    print("overhead = (bare sim rate / vector env rate) - 1 (target < 30%); medians of "
-          f"{repeats} repeats")
+    print(f"medians over {rounds} rounds, every measurement once per round in turn; overhead = "
+          "(bare sim rate / vector env rate) - 1 (target < 30%) and the x ratios are medians of "
+          "the per-round ratios")
     return 0
 
 

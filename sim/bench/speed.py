@@ -21,13 +21,13 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from typing import TypeVar
 
 import numpy as np
 from numba import njit
 
 import sim
 from sim import aligned
+from sim.bench.timing import interleaved, paired_ratio
 
 
 def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
@@ -62,9 +62,6 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-K = TypeVar("K")
-
-
 def scene_timer(ps: sim.ParticleSystem, method: str, steps: int) -> Callable[[], float]:
     """A timer that runs ``steps`` steps of ``ps`` from its state now and returns ns per
     particle-step."""
@@ -77,19 +74,6 @@ def scene_timer(ps: sim.ParticleSystem, method: str, steps: int) -> Callable[[],
         return (time.perf_counter() - t0) / (steps * ps.n) * 1e9
 
     return timed
-
-
-def interleaved(timers: dict[K, Callable[[], float]], repeats: int) -> dict[K, list[float]]:
-    """Every timer's result in every repeat. All timers run once per round, in turn, so that a
-    busy spell of the shared machine, which lasts seconds, hits a few rounds of every timer
-    rather than every round of a few; the medians then ignore it."""
-    out: dict[K, list[float]] = {key: [] for key in timers}
-    for rep in range(repeats + 1):  # the first round warms up
-        for key, timed in timers.items():
-            value = timed()
-            if rep:
-                out[key].append(value)
-    return out
 
 
 def interleaved_ns_per_particle_step(scenes: dict[str, sim.ParticleSystem], method: str,
@@ -214,9 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         "3-D full chain scene": chain_scene(n, 3),
     }
     costs = interleaved_ns_per_particle_step(scenes, "rk4", steps, repeats)
-    full = np.array(costs["full chain scene"])
+    full = costs["full chain scene"]
     for name, cost in costs.items():
-        ratio = float(np.median(np.array(cost) / full))
+        ratio = paired_ratio(cost, full)
         print(f"  {name:<22}{statistics.median(cost):8.1f}   {ratio:5.2f} x full")
 
     print("\nFirst call in a fresh process: import sim + build + first rk4 step (s)")
