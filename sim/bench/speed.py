@@ -84,17 +84,12 @@ def interleaved_ns_per_particle_step(scenes: dict[str, sim.ParticleSystem], meth
 
 
 @njit(cache=True)
-def _cached_triads(a: np.ndarray, b: np.ndarray, c: np.ndarray, reps: int) -> None:
+def _triads(a: np.ndarray, b: np.ndarray, c: np.ndarray, reps: int) -> None:
+    """a = b + c / 2, ``reps`` times (b[0] changes between rounds, so they cannot be merged)."""
     for _ in range(reps):
         for i in range(a.shape[0]):
             a[i] = b[i] + 0.5 * c[i]
-        b[0] = a[-1]  # so that the rounds cannot be merged
-
-
-@njit(cache=True)
-def _triad(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> None:
-    for i in range(a.shape[0]):
-        a[i] = b[i] + 0.5 * c[i]
+        b[0] = a[-1]
 
 
 def core_timer(reps: int = 2_000) -> Callable[[], float]:
@@ -104,11 +99,11 @@ def core_timer(reps: int = 2_000) -> Callable[[], float]:
     shows the machine's own speed during the table, which tells a slow machine from a slow
     kernel."""
     a, b, c = aligned.zeros(512), aligned.zeros(512) + 1.0, aligned.zeros(512) + 1.0
-    _cached_triads(a, b, c, 1)
+    _triads(a, b, c, 1)
 
     def timed() -> float:
         t0 = time.perf_counter()
-        _cached_triads(a, b, c, reps)
+        _triads(a, b, c, reps)
         return (time.perf_counter() - t0) / (reps * a.shape[0]) * 1e9
 
     return timed
@@ -117,7 +112,7 @@ def core_timer(reps: int = 2_000) -> Callable[[], float]:
 def memory_gbs() -> float:
     """GB/s of a triad over three 32 MB arrays (the memory bus), median of 5."""
     a, b, c = np.zeros(4_000_000), np.ones(4_000_000), np.ones(4_000_000)
-    return 3 * a.nbytes / _median_time(lambda: _triad(a, b, c), 5) / 1e9
+    return 3 * a.nbytes / _median_time(lambda: _triads(a, b, c, 1), 5) / 1e9
 
 
 def step_call_us(ps: sim.ParticleSystem, method: str, calls: int, repeats: int) -> float:
@@ -151,8 +146,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
     args = parser.parse_args(argv)
-    # many short samples (10-30 ms each for RK4): the median then ignores the bursts in which
-    # another tenant of this shared machine takes the memory bus or the core
+    # many short samples (10-30 ms each for RK4), interleaved (sim.bench.timing): the medians
+    # then ignore the machine's busy spells
     repeats = 5 if args.quick else 21
     sizes = [8, 1024] if args.quick else [8, 1024, 100_000]
     methods = [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS]
