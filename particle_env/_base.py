@@ -222,7 +222,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
         """Why a copy with particle parameters ``pp`` and spring parameters ``sp_par`` (layout of
         :mod:`sim.kernels.layout`) diverged, naming the stability bound (``stability_note``)."""
-        ks = float(sp_par[:, SP_KS].max()) if sp_par.shape[0] else 0.0
+        ks = float(sp_par[SP_KS].max()) if sp_par.shape[1] else 0.0
         m = float(pp[PP_M].min())
         return ("the physics diverged and the episode was truncated: "
                 + stability_note(self.integrator, self._h, ks, m))

@@ -159,7 +159,7 @@ class ChainReachEnv(ParticleEnv):
         if (vals["stiffness"], vals["damping"]) != (self.ranges["stiffness"][0],
                                                     self.ranges["damping"][0]):
             sp = self._scene0["sp_par"].copy()
-            sp[:, SP_KS], sp[:, SP_KD] = vals["stiffness"], vals["damping"]
+            sp[SP_KS], sp[SP_KD] = vals["stiffness"], vals["damping"]
             start.sp_par = sp
         if vals["friction"] != self.ranges["friction"][0]:
             planes = self._scene0["planes"].copy()

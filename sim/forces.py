@@ -21,10 +21,10 @@ from .kernels.layout import (
     F_MAGNETIC,
     PP_DRAG,
     PP_QB,
-    SP_COLS,
     SP_KD,
     SP_KS,
     SP_REST,
+    SP_ROWS,
     VX_AXIS,
     VX_C,
     VX_COLS,
@@ -142,12 +142,12 @@ class DampedSprings(Force):
         return self.rest
 
     def pack(self, scene: PackedScene) -> None:
-        par = np.zeros((self.pairs.shape[0], SP_COLS))
-        par[:, SP_KS] = self.ks
-        par[:, SP_KD] = self.kd
-        par[:, SP_REST] = self._rest()
+        par = np.zeros((SP_ROWS, self.pairs.shape[0]))
+        par[SP_KS] = self.ks
+        par[SP_KD] = self.kd
+        par[SP_REST] = self._rest()
         scene.add_rows("sp_ij", self.pairs)
-        scene.add_rows("sp_par", par)
+        scene.add_columns("sp_par", par)
 
     def potential_energy(self, x: np.ndarray, m: np.ndarray) -> float:
         length = np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from . import aligned
-from .kernels.layout import N_FLAGS, PL_COLS, PP_M, PP_MINV, PP_ROWS, SP_COLS, VX_COLS, WORK_ROWS
+from .kernels.layout import N_FLAGS, PL_COLS, PP_M, PP_MINV, PP_ROWS, SP_ROWS, VX_COLS, WORK_ROWS
 
 
 @dataclass
@@ -22,7 +22,7 @@ class PackedScene:
     g: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     flags: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(N_FLAGS, dtype=np.int64))
     sp_ij: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
-    sp_par: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, SP_COLS)))
+    sp_par: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((SP_ROWS, 0)))
     vort: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, VX_COLS)))
     planes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, PL_COLS)))
     field: int = 0  # address of a user force field's C callback, 0 for none
@@ -38,8 +38,13 @@ class PackedScene:
         return cls(n=n, d=d, pp=pp)
 
     def add_rows(self, name: str, rows: np.ndarray) -> None:
-        """Append rows to the array attribute ``name`` (springs, vortices, planes)."""
+        """Append rows to the array attribute ``name`` (spring ends, vortices, planes)."""
         setattr(self, name, np.ascontiguousarray(np.concatenate([getattr(self, name), rows])))
+
+    def add_columns(self, name: str, columns: np.ndarray) -> None:
+        """Append columns to the array attribute ``name`` (spring parameters)."""
+        setattr(self, name, np.ascontiguousarray(np.concatenate([getattr(self, name), columns],
+                                                                axis=1)))
 
     def work(self) -> tuple[np.ndarray, np.ndarray]:
         """Fresh scratch: ``work`` ``(WORK_ROWS, n, 2, d)`` and ``fxv`` ``(3, n, d)``."""

@@ -54,8 +54,8 @@ def modal_rates(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
     kd_sum = np.zeros(n)
     for col, other in ((0, 1), (1, 0)):
         weight = 1.0 + (minv[sp_ij[:, other]] > 0)
-        np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[:, SP_KS])
-        np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[:, SP_KD])
+        np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[SP_KS])
+        np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[SP_KD])
     qb = pp[PP_QB + 2] if d == 2 else pp[PP_QB:PP_QB + 3]
     cyclotron = np.abs(qb) if d == 2 else np.linalg.norm(qb, axis=0)
     free = minv > 0

@@ -27,7 +27,7 @@ def randomised(B: int, seed: int = 0, **kw: int) -> BatchSystem:
     bs.Y[:, :, 1] = rng.normal(size=bs.Y[:, :, 1].shape)
     bs.ctrl[:] = rng.normal(size=bs.ctrl.shape)
     bs.pp[:, PP_DRAG] = rng.uniform(0.0, 0.2, size=(B, 1))
-    bs.sp_par[:, :, SP_KS] = rng.uniform(50.0, 400.0, size=(B, 1))
+    bs.sp_par[:, SP_KS] = rng.uniform(50.0, 400.0, size=(B, 1))
     return bs
 
 
@@ -85,7 +85,7 @@ def test_copy_position_does_not_matter() -> None:
 def test_per_copy_divergence_status() -> None:
     bs = BatchSystem(chain(), 3)
     bs.Y[:, :, 1] = 0.1
-    bs.sp_par[1, :, SP_KS] = 1e9  # far beyond symplectic Euler's bound at this dt
+    bs.sp_par[1, SP_KS] = 1e9  # far beyond symplectic Euler's bound at this dt
     before = bs.Y[1].copy()
     status = bs.advance(0.01, 50, "symplectic_euler")
     assert status.tolist() == [False, True, False]

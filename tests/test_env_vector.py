@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import particle_env
 from particle_env.sb3 import SB3VecEnv, make_sb3_vec_env
+from sim.kernels.layout import SP_KS
 
 IDS = particle_env.ENV_IDS
 N = 4
@@ -112,7 +113,7 @@ def test_vector_env_pickles_and_renders() -> None:
 def test_vector_env_divergence_truncates_only_that_copy() -> None:
     venv = make_vec(IDS[1]).unwrapped
     venv.reset(seed=0)
-    venv.batch.sp_par[1, :, 0] = 1e7  # copy 1 only: beyond symplectic Euler's bound
+    venv.batch.sp_par[1, SP_KS] = 1e7  # copy 1 only: beyond symplectic Euler's bound
     match = "copies \\[1\\]: .*ks=1e\\+07"
     with pytest.warns(particle_env.PhysicsDivergenceWarning, match=match):
         obs, _, _, trunc, info = venv.step(np.ones((N, 2)))

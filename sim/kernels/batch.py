@@ -2,7 +2,7 @@
 
 Every per-copy array carries a leading batch axis ``B`` in front of the single-system layout of
 :mod:`sim.kernels.layout`: ``Y`` ``(B, n, 2, d)``, ``t0`` ``(B,)``, ``pp`` ``(B, PP_ROWS, n)``,
-``g`` ``(B, 3)``, ``ctrl`` ``(B, n, d)``, ``sp_par`` ``(B, n_springs, SP_COLS)``, ``vort``
+``g`` ``(B, 3)``, ``ctrl`` ``(B, n, d)``, ``sp_par`` ``(B, SP_ROWS, n_springs)``, ``vort``
 ``(B, n_vortices, VX_COLS)``, ``planes`` ``(B, n_planes, PL_COLS)``, ``work``
 ``(B, WORK_ROWS, n, 2, d)``, ``fxv`` ``(B, 3, n, d)``. The topology (``flags``, ``sp_ij``, the
 user field address) is shared. Each copy is advanced by the single-system kernel

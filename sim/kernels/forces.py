@@ -45,19 +45,27 @@ def set_particle_forces(pp, g, flags, ctrl, Y, f):
 
 @inline_kernel
 def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
+    particle_forces_by_row(pp[PP_M], pp[PP_MINV], pp[PP_DRAG], pp, g, flags, ctrl, Y, f, d)
+
+
+@inline_kernel
+def particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
+    """``set_particle_forces`` given the rows of ``pp`` its loops read, contiguous ``(n,)``:
+    mass, inverse mass and drag (``pp`` itself only for the magnetic rows). A block of a large
+    scene passes slices of them, which its loops can read as vectors."""
     n = f.shape[0]
     if flags[F_GRAVITY] != 0:
         for i in range(n):
-            m = _gravity_mass(pp, i)
+            mi = m[i] if minv[i] > 0.0 else 0.0  # see _gravity_mass
             for a in range(d):
-                f[i, a] = 0.0 + m * g[a]
+                f[i, a] = 0.0 + mi * g[a]
     else:
         for i in range(n):
             for a in range(d):
                 f[i, a] = 0.0
     if flags[F_DRAG] != 0:
         for i in range(n):
-            k = pp[PP_DRAG, i]
+            k = drag[i]
             for a in range(d):
                 f[i, a] -= k * Y[i, 1, a]
     if flags[F_CONTROL] != 0:
@@ -117,41 +125,127 @@ def _add_magnetic(pp, Y, f, i, d):
 
 
 @inline_kernel
-def add_springs(Y, sp_ij, sp_par, f):
+def add_springs(Y, sp_ij, sp_par, f, g):
     """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
 
     f_i = -[ks (L - r) + kd (dv . dx) / L] dx / L,   f_j = -f_i.
 
     At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
-    coincident end points give a finite force.
+    coincident end points give a finite force. ``g`` (flat, at least n d entries) is scratch.
     """
     if f.shape[1] == 2:
-        _add_springs(Y, sp_ij, sp_par, f, 2)
+        add_spring_range(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, g, 2)
     else:
-        _add_springs(Y, sp_ij, sp_par, f, 3)
+        add_spring_range(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, g, 3)
+
+
+#: consecutive springs (i + k, j + k) that ``add_spring_range`` evaluates as a run
+RUN_MIN = 8
+#: springs per chunk of a run (``add_spring_run``): its forces stay in the L1 cache
+RUN_CHUNK = 512
+
+
+@kernel
+def add_spring_range(Y, sp_ij, sp_par, lo, hi, f, g, d):
+    """Springs ``lo`` to ``hi - 1`` in order (``d`` a literal 2 or 3): each run of at least
+    ``RUN_MIN`` springs (i + k, j + k), such as a chain's, goes to ``add_spring_run``, any
+    other spring to ``add_spring``. Not inlined: its loops are slow to compile, and a call per
+    derivative costs nothing next to them."""
+    ij = sp_ij[lo:hi]
+    m = ij.shape[0]
+    s = 0
+    while s < m:
+        i = ij[s, 0]
+        j = ij[s, 1]
+        e = s + 1
+        while e < m and ij[e, 0] == i + (e - s) and ij[e, 1] == j + (e - s):
+            e += 1
+        if e - s >= RUN_MIN:
+            for k in range(0, e - s, RUN_CHUNK):
+                c = min(RUN_CHUNK, e - s - k)
+                add_spring_run(Y, sp_par, lo + s + k, c, f, g[:c * d].reshape((d, c)), i + k,
+                               j + k, d)
+        else:
+            for r in range(s, e):
+                add_spring(Y, ij[r, 0], ij[r, 1], sp_par, lo + r, f, d)
+        s = e
 
 
 @inline_kernel
-def _add_springs(Y, sp_ij, sp_par, f, d):
-    for s in range(sp_ij.shape[0]):
-        i = sp_ij[s, 0]
-        j = sp_ij[s, 1]
+def add_spring(Y, i, j, sp_par, s, f, d):
+    """Spring s, from particle i to particle j."""
+    ll = 0.0
+    for a in range(d):
+        dxa = Y[i, 0, a] - Y[j, 0, a]
+        ll += dxa * dxa
+    ll = math.sqrt(ll)
+    if ll == 0.0:
+        return
+    inv = 1.0 / ll
+    vdot = 0.0
+    for a in range(d):
+        vdot += (Y[i, 1, a] - Y[j, 1, a]) * (Y[i, 0, a] - Y[j, 0, a])
+    mag = sp_par[SP_KS, s] * (ll - sp_par[SP_REST, s]) + sp_par[SP_KD, s] * vdot * inv
+    for a in range(d):
+        fa = -mag * (Y[i, 0, a] - Y[j, 0, a]) * inv
+        f[i, a] += fa
+        f[j, a] -= fa
+
+
+@inline_kernel
+def add_spring_run(Y, sp_par, s, n, f, G, i, j, d):
+    """Springs s + k, k < n, from particle i + k to j + k: bitwise ``add_spring`` one after
+    the other. The forces are computed first, into the rows of ``G`` ``(d, n)``, in a loop
+    over contiguous slices that vectorises (several square roots and divisions per
+    instruction); then each particle adds its terms in the springs' order (one at either end
+    of the run, two in between). A zero-length spring adds a zero instead of nothing, which is
+    the same: ``f`` starts from +0.0 and never holds -0.0."""
+    xi = Y[i:i + n]
+    xj = Y[j:j + n]
+    ks = sp_par[SP_KS, s:s + n]
+    kd = sp_par[SP_KD, s:s + n]
+    rest = sp_par[SP_REST, s:s + n]
+    for k in range(n):
         ll = 0.0
         for a in range(d):
-            dxa = Y[i, 0, a] - Y[j, 0, a]
+            dxa = xi[k, 0, a] - xj[k, 0, a]
             ll += dxa * dxa
         ll = math.sqrt(ll)
-        if ll == 0.0:
-            continue
         inv = 1.0 / ll
         vdot = 0.0
         for a in range(d):
-            vdot += (Y[i, 1, a] - Y[j, 1, a]) * (Y[i, 0, a] - Y[j, 0, a])
-        mag = sp_par[s, SP_KS] * (ll - sp_par[s, SP_REST]) + sp_par[s, SP_KD] * vdot * inv
+            vdot += (xi[k, 1, a] - xj[k, 1, a]) * (xi[k, 0, a] - xj[k, 0, a])
+        mag = ks[k] * (ll - rest[k]) + kd[k] * vdot * inv
+        zero = ll == 0.0  # tested once, after the arithmetic: the loop then vectorises
         for a in range(d):
-            fa = -mag * (Y[i, 0, a] - Y[j, 0, a]) * inv
-            f[i, a] += fa
-            f[j, a] -= fa
+            fa = -mag * (xi[k, 0, a] - xj[k, 0, a]) * inv
+            G[a, k] = 0.0 if zero else fa
+    # the run's ends p + k and q + k with q = p + w: the particle q + k = p + k + w at both
+    # ends takes the term of spring k (its end q) before that of spring k + w (its end p)
+    if j > i:
+        p, q, sp, sq, w = i, j, 1.0, -1.0, j - i
+    else:
+        p, q, sp, sq, w = j, i, -1.0, 1.0, i - j
+    both = max(n - w, 0)
+    for a in range(d):
+        ga = G[a]
+        _seg_add(f[p:p + n - both], ga[:n - both], sp, a)
+        _seg_add_add(f[q:q + both], ga[:both], sq, ga[w:n], sp, a)
+        _seg_add(f[q + both:q + n], ga[both:n], sq, a)
+
+
+@inline_kernel
+def _seg_add(F, g, c, a):
+    """F[:, a] += c g (c = 1 or -1, so c g is exact)."""
+    for k in range(F.shape[0]):
+        F[k, a] += c * g[k]
+
+
+@inline_kernel
+def _seg_add_add(F, g0, c0, g1, c1, a):
+    """F[:, a] = (F[:, a] + c0 g0) + c1 g1, in that order."""
+    for k in range(F.shape[0]):
+        F[k, a] = (F[k, a] + c0 * g0[k]) + c1 * g1[k]
 
 
 @kernel
@@ -214,7 +308,7 @@ def add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv):
     the user field (which sees the whole state). Each is skipped when the scene has none.
     Inlined: a call per derivative would cost a small scene more than the checks."""
     if sp_ij.shape[0] > 0:
-        add_springs(Y, sp_ij, sp_par, f)
+        add_springs(Y, sp_ij, sp_par, f, fxv[1:].reshape(fxv[1:].size))
     if vort.shape[0] > 0:
         add_vortices(Y, vort, f)
     if field != 0:

@@ -34,15 +34,15 @@ def _spring_blocks(Y, s, sp_ij, sp_par, d, out_u):
         out_u[a] = dxa
         ll += dxa * dxa
     ll = math.sqrt(ll)
-    ks = sp_par[s, SP_KS]
-    kd = sp_par[s, SP_KD]
+    ks = sp_par[SP_KS, s]
+    kd = sp_par[SP_KD, s]
     if ll == 0.0:
         for a in range(d):
             out_u[a] = 0.0
         return 0.0, 0.0, 0.0
     for a in range(d):
         out_u[a] /= ll
-    trans = max(0.0, 1.0 - sp_par[s, SP_REST] / ll)
+    trans = max(0.0, 1.0 - sp_par[SP_REST, s] / ll)
     return ks, ks * trans, kd
 
 

@@ -9,7 +9,8 @@ A scene is packed into a handful of plain arrays so that one compiled call advan
 - ``g``      ``(3,)`` gravitational acceleration (m/s^2); only the first ``d`` entries are used.
 - ``flags``  ``(N_FLAGS,)`` int64 switches: a force whose flag is 0 costs nothing.
 - ``ctrl``   ``(n, d)`` control force (N), set from outside between steps.
-- ``sp_ij``  ``(n_springs, 2)`` int64 spring end points; ``sp_par`` ``(n_springs, SP_COLS)``.
+- ``sp_ij``  ``(n_springs, 2)`` int64 spring end points; ``sp_par`` ``(SP_ROWS, n_springs)``,
+  a row per parameter like ``pp`` (the spring loops vectorise over its rows).
 - ``vort``   ``(n_vortices, VX_COLS)`` vortex / tornado rows.
 - ``planes`` ``(n_planes, PL_COLS)`` collision planes (unit normals).
 - ``work``   ``(WORK_ROWS, n, 2, d)`` scratch states owned by the system (no allocation per step).
@@ -33,11 +34,11 @@ F_MAGNETIC = 2
 F_CONTROL = 3
 N_FLAGS = 8
 
-# spring columns of ``sp_par``
+# rows of ``sp_par`` (one entry per spring each)
 SP_KS = 0  # stiffness (N/m)
 SP_KD = 1  # damping (kg/s)
 SP_REST = 2  # rest length (m)
-SP_COLS = 3
+SP_ROWS = 3
 
 # vortex columns of ``vort``: centre (3), unit axis (3), magnitude, tightness, pull, core radius
 VX_C = 0
