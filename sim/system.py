@@ -20,6 +20,7 @@ from .errors import DivergenceError
 from .forces import Force
 from .kernels import adaptive as kadapt
 from .kernels import integrate as kint
+from .kernels.fused import stage_schedule
 from .kernels.layout import (
     M_EULER,
     M_IMPLICIT_EULER,
@@ -155,6 +156,8 @@ class ParticleSystem:
             work, fxv = scene.work()
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
+            blocked = scene.field == 0 and scene.vort.shape[0] == 0
+            self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
         return self._scene
 
     @property
@@ -316,8 +319,13 @@ class ParticleSystem:
         if self._scene is None:
             self.packed()
         streamed = kint.use_streamed(code, self._Y.size)
-        advance = kint.advance_streamed[self.dim] if streamed else kint.advance
-        status, done = advance(self._Y, self.t, dt, nsteps, code, *self._args, self.max_abs)
+        if streamed:
+            status, done = kint.advance_streamed[self.dim](self._Y, self.t, dt, nsteps, code,
+                                                           *self._args, self.max_abs,
+                                                           self._schedule)
+        else:
+            status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args,
+                                        self.max_abs)
         self.t += done * dt
         if status:
             self._diverged(method, dt)

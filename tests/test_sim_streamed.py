@@ -13,12 +13,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import DIMS, EXPLICIT_ORDERS, random_scene
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import sim
 from sim.kernels import integrate as kint
 from sim.kernels.contact import contact_list
+from sim.kernels.fused import stage_schedule
 from sim.kernels.integrate import FUSED_MIN_STATE
 from sim.kernels.layout import PL_EPS, PL_N, PL_P, PL_REST, PP_MINV
+from sim.system import METHOD_CODES
 
 N = 7
 
@@ -100,3 +104,108 @@ def test_contact_list_names_the_particles_in_contact_and_gives_the_same_derivati
     kint.deriv(0.3, Y, Y, listed, 1e-3, lst, count, *args)
     kint.deriv(0.3, Y, Y, tested, 1e-3, np.empty(0), -1, *args)
     np.testing.assert_array_equal(listed, tested)
+
+
+# -- blocks: the streamed step cut into blocks of particles (sim.kernels.fused.stage_schedule) --
+
+@st.composite
+def spring_graphs(draw: st.DrawFn) -> tuple[int, np.ndarray, int]:
+    """A chain, possibly reversed or with a grid's offset, and some springs anywhere."""
+    n = draw(st.integers(2, 300))
+    o = draw(st.integers(1, max(1, min(n - 1, 20))))
+    pairs = [(i, i + o) for i in range(n - o)]
+    if draw(st.booleans()):
+        pairs = [(j, i) for i, j in pairs]
+    others = draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, n - 1)).filter(
+        lambda p: p[0] != p[1]), max_size=4))
+    for pair in others:
+        pairs.insert(draw(st.integers(0, len(pairs))), pair)
+    return n, np.array(pairs, dtype=np.int64).reshape(-1, 2), draw(st.integers(1, 64))
+
+
+@settings(max_examples=100, deadline=None)
+@given(spring_graphs())
+def test_schedule_keeps_every_stage_behind_the_one_before(graph) -> None:
+    """Stage k adds a spring only once both its ends went through stage k - 1, and passes a
+    particle only once every spring at it is added; the last row completes every stage."""
+    n, sp_ij, block = graph
+    sched = stage_schedule(n, sp_ij, block=block)
+    m = len(sp_ij)
+    assert sched.shape == (max(1, -(-n // block)), 9) if n > block else (1, 9)
+    assert (np.diff(sched, axis=0) >= 0).all()
+    assert sched[-1].tolist() == [n] + [m, n] * 4
+    last = np.full(n, -1)
+    for s, (i, j) in enumerate(sp_ij):
+        last[i] = last[j] = s
+    for row in sched:
+        for k in range(1, 5):
+            springs, before, passed = row[2 * k - 1], row[2 * k - 2], row[2 * k]
+            assert (sp_ij[:springs].max(axis=1, initial=-1) < before).all()
+            assert (last[:passed] < springs).all()
+            assert passed <= before
+
+
+def test_a_chain_schedule_lags_one_particle_per_stage() -> None:
+    n, block = 10_000, 512
+    chain = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    sched = stage_schedule(n, chain, block=block)
+    p0 = sched[:-1, 0]
+    for k in range(1, 5):
+        np.testing.assert_array_equal(sched[:-1, 2 * k], p0 - k)
+    assert stage_schedule(n, chain, blocked=False).shape == (1, 9)
+
+
+def _floor_chains(d: int, n: int, seed: int) -> sim.ParticleSystem:
+    """Chains in both directions and a grid's springs, partly resting on a floor with friction,
+    a pinned particle, a coincident pair and a few springs far apart: no vortex and no user
+    field, so its streamed steps run in blocks."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.05, 0.05, size=(n, d))
+    x[:, 0] += 0.02 * np.arange(n)
+    x[: n // 3, 1] = 0.0  # on the floor
+    x[n // 3:, 1] += 0.5
+    x[7] = x[6]
+    v = rng.normal(scale=0.3, size=(n, d))
+    v[: n // 3, 1] = 0.0
+    m = rng.uniform(0.5, 2.0, n)
+    m[n // 2] = np.inf
+    half = n // 2
+    pairs = np.concatenate([
+        np.stack([np.arange(half - 1), np.arange(1, half)], axis=1),
+        np.stack([np.arange(half + 1, n), np.arange(half, n - 1)], axis=1),  # reversed
+        np.stack([np.arange(n - 40), np.arange(40, n)], axis=1),  # a grid's offset
+        rng.integers(0, n, size=(5, 2)),
+    ])
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    ps = sim.ParticleSystem(x, v, m)
+    g = np.zeros(d)
+    g[1] = -9.81
+    normal = np.zeros(d)
+    normal[1] = 1.0
+    ps.add(sim.Gravity(g), sim.ViscousDrag(0.1),
+           sim.DampedSprings(pairs, ks=rng.uniform(50.0, 500.0, len(pairs)), kd=0.5, rest=0.02),
+           sim.Plane(np.zeros(d), normal, restitution=0.5, friction=0.4))
+    return ps
+
+
+@pytest.mark.parametrize("d", DIMS)
+@pytest.mark.parametrize("method", list(EXPLICIT_ORDERS))
+def test_blocked_steps_equal_flat_steps_and_one_block_bitwise(d: int, method: str) -> None:
+    n = FUSED_MIN_STATE // (2 * d) + 1000
+    blocked, flat, one = (_floor_chains(d, n, seed=5) for _ in range(3))
+    assert kint.use_streamed(METHOD_CODES[method], blocked.state_dim)
+    blocked.run(0.02, 1e-3, method)
+    code = METHOD_CODES[method]
+    status, _ = kint.advance(flat.state_view, 0.0, 1e-3, 20, code, *flat.kernel_args,
+                             flat.max_abs)
+    assert status == 0
+    sched = stage_schedule(n, one.packed().sp_ij, blocked=False)
+    status, _ = kint.advance_streamed[d](one.state_view, 0.0, 1e-3, 20, code, *one.kernel_args,
+                                         one.max_abs, sched)
+    assert status == 0
+    assert stage_schedule(n, blocked.packed().sp_ij).shape[0] > 10
+    for other in (flat, one):
+        wrong = np.flatnonzero((blocked.state_view != other.state_view).any(axis=(1, 2)))
+        assert wrong.size == 0, f"particles {wrong[:5]} differ"
+    on_floor = np.abs(blocked.x[: n // 3, 1]) < 1e-9
+    assert on_floor.mean() > 0.5  # the contacts held

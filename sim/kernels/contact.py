@@ -86,14 +86,15 @@ def contact_list(pp, Yc, planes, out):
     planes but few contacts then pays for its planes once per step, not once per stage.
     """
     if Yc.shape[2] == 2:
-        return _contact_list(pp, Yc, planes, out, 2)
-    return _contact_list(pp, Yc, planes, out, 3)
+        return list_contacts(pp, Yc, planes, out, 0, Yc.shape[0], 0, 2)
+    return list_contacts(pp, Yc, planes, out, 0, Yc.shape[0], 0, 3)
 
 
 @inline_kernel
-def _contact_list(pp, Yc, planes, out, d):
-    count = 0
-    for i in range(Yc.shape[0]):
+def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
+    """``contact_list`` for particles ``lo`` to ``hi - 1``, appended to the ``count`` already
+    in ``out``; returns the new count (``d`` a constant once inlined)."""
+    for i in range(lo, hi):
         if pp[PP_MINV, i] == 0.0:
             continue
         for p in range(planes.shape[0]):
@@ -106,13 +107,14 @@ def _contact_list(pp, Yc, planes, out, d):
 
 
 @kernel
-def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, count):
-    """``contact_force`` for the ``count`` particles listed in ``lst`` (see ``contact_list``)."""
+def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, lo, hi):
+    """``contact_force`` for the particles at places ``lo`` to ``hi - 1`` of the list ``lst``
+    (see ``contact_list``)."""
     if Y.shape[2] == 2:
-        for k in range(count):
+        for k in range(lo, hi):
             contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 2)
     else:
-        for k in range(count):
+        for k in range(lo, hi):
             contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 3)
 
 

@@ -1,21 +1,34 @@
-"""The explicit integrators streamed: a stage's derivative goes straight into its combination.
+"""The explicit integrators for scenes too large for a core's cache, a block of particles at a time.
 
 The flat kernels of :mod:`sim.kernels.integrate` store each stage's derivative ``[v, f/m]`` and
 combine whole states in vectorised flat loops: fastest while a scene's scratch states fit in a
 core's cache. Past that memory traffic dominates, so ``step_fused`` evaluates the same derivative
-(the seed's loop: particle forces, coupled forces, contact) but never stores it: one pass per
-stage takes each particle's ``[v, f/m]``, streams it into the stage's combination (the next
-stage state, the RK4 sum) and starts the next stage's force sum with that particle's own forces.
-An RK4 stage then makes two passes over all particles (the coupled forces, the stage pass) plus
-one over those in contact, instead of four, and a step touches three states (two alternating
-state buffers and the stage state) instead of seven. The results are bitwise those of the flat
-kernels (the same operations in the same order), which the tests check.
+(the seed's loop: particle forces, coupled forces, contact) and takes it straight into the
+stage's combination (the next stage state, the RK4 sum), starting the next stage's force sum
+with each particle's own forces; a step touches three states (two alternating state buffers
+and the stage state) instead of seven.
+
+It goes through the particles in blocks (``stage_schedule``): in each block every stage goes as
+far as the springs allow, so for a chain or a grid a block's data stays in the cache from the
+first stage to the last. RK4's stages run over a block in the flat kernels' loops (measured
+faster); the other methods take one pass per stage that combines particle by particle. The
+results are bitwise those of the flat kernels (the same operations in the same order), which
+the tests check.
 
 Called through ``sim.kernels.integrate.advance_streamed``.
 """
 
-from .contact import add_listed_contacts, collide_particle, contact_force, contact_list
-from .forces import add_coupled_forces, particle_force
+import numpy as np
+
+from .contact import add_listed_contacts, collide_particle, contact_force, list_contacts
+from .field import call_field
+from .forces import (
+    add_spring_range,
+    add_vortices,
+    copy_xv,
+    particle_force,
+    particle_forces_by_row,
+)
 from .jit import inline_kernel, kernel
 from .layout import (
     F_CONTROL,
@@ -27,61 +40,193 @@ from .layout import (
     M_RK4,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    PP_DRAG,
+    PP_M,
     PP_MINV,
     W_CONTACTS,
+    W_K1,
     W_TMP,
 )
 
 
 @kernel
 def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-               fxv, max_abs, d):
+               fxv, max_abs, sched, d):
     """One explicit step of length ``h`` from ``S`` into ``N`` (distinct; ``d`` a literal 2 or
     3), streamed. Each stage sums the forces at its state, adds the contact forces, then one
     ``_stage_*`` pass takes k = [v, f/m] and combines it (its docstring names the formula with
     S the start state, T the stage state, c the stage coefficient and A an accumulator).
     One-stage methods test the contacts inside their single pass; the others list them once
-    (``contact_list``) and add the listed ones at every stage. The last pass also applies the
+    (``list_contacts``) and add the listed ones at every stage. The last pass also applies the
     collisions to each particle (``collide_particle``) and checks it against ``max_abs``:
-    returns whether the new state is finite and bounded."""
+    returns whether the new state is finite and bounded.
+
+    ``sched`` (``stage_schedule``) cuts the step into blocks of particles: in block ``b`` every
+    stage k goes up to the frontiers of row b, ``sched[b, 2k - 1]`` springs and ``sched[b, 2k]``
+    particles (column 0: the particles whose own forces at S are summed). A one-row schedule is
+    the plain streamed step, a pass over all particles per stage."""
     f = fxv[0]
     T = work[W_TMP]
-    A = N  # the accumulator: N is written element by element only after A is read
     lst = work[W_CONTACTS].reshape(S.size)
+    K = work[W_K1]  # a block's derivative, from its first particle (RK4)
     grav, drag, control, magnetic = _particle_flags(flags)
-    for i in range(S.shape[0]):  # one pass, see set_particle_forces
-        particle_force(pp, g, grav, drag, control, magnetic, ctrl, S, f, i, d)
-    add_coupled_forces(t, S, field, sp_ij, sp_par, vort, f, fxv)
-    if method == M_EULER:
-        return _stage_axpy(h, False, True, S, S, N, f, pp, g, flags, ctrl, planes, h, max_abs, d)
-    if method == M_SYMPLECTIC_EULER:
-        return _stage_kick_drift(h, S, N, f, pp, planes, h, max_abs, d)
-    nc = contact_list(pp, S, planes, lst) if planes.shape[0] > 0 else 0
-    add_listed_contacts(pp, S, S, planes, h, f, lst, nc)
-    if method == M_MIDPOINT:
-        _stage_axpy(0.5 * h, True, False, S, S, T, f, pp, g, flags, ctrl, planes, h, max_abs, d)
-        add_coupled_forces(t + 0.5 * h, T, field, sp_ij, sp_par, vort, f, fxv)
-        add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
-        return _stage_axpy(h, False, False, T, S, N, f, pp, g, flags, ctrl, planes, h, max_abs,
-                           d)
-    elif method == M_RK4:
-        _stage_rk4(True, 0.5 * h, S, S, T, A, f, pp, g, flags, ctrl, d)
-        add_coupled_forces(t + 0.5 * h, T, field, sp_ij, sp_par, vort, f, fxv)
-        add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
-        _stage_rk4(False, 0.5 * h, T, S, T, A, f, pp, g, flags, ctrl, d)
-        add_coupled_forces(t + 0.5 * h, T, field, sp_ij, sp_par, vort, f, fxv)
-        add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
-        _stage_rk4(False, h, T, S, T, A, f, pp, g, flags, ctrl, d)
-        add_coupled_forces(t + h, T, field, sp_ij, sp_par, vort, f, fxv)
-        add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
-        return _stage_rk4_last(h / 6.0, T, S, N, A, f, pp, planes, h, max_abs, d)
-    elif method == M_VERLET:
-        # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-        _stage_verlet_predict(h, S, T, A, f, pp, g, flags, ctrl, d)
-        add_coupled_forces(t + h, T, field, sp_ij, sp_par, vort, f, fxv)
-        add_listed_contacts(pp, T, S, planes, h, f, lst, nc)
-        return _stage_verlet_correct(h, T, S, N, A, f, pp, planes, max_abs, d)
-    return False  # not an explicit method (the callers never pass one)
+    listed = planes.shape[0] > 0 and method != M_EULER and method != M_SYMPLECTIC_EULER
+    nc = 0  # the contact list so far, then each stage's place in it
+    c1 = c2 = c3 = c4 = 0
+    for b in range(sched.shape[0]):
+        lo, hi = _span(sched, b, 0)
+        Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 0, S, T, N, f, pp, ctrl)
+        for i in range(Sb.shape[0]):
+            particle_force(ppb, g, grav, drag, control, magnetic, cb, Sb, fb, i, d)
+        if listed:
+            nc = list_contacts(pp, S, planes, lst, lo, hi, nc, d)
+        c1 = _coupled(b, 1, sched, t, S, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv,
+                      lst, c1, nc, d)
+        Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 2, S, T, N, f, pp, ctrl)
+        if method == M_EULER:
+            if not _stage_axpy(h, False, True, Sb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+                               max_abs, d):
+                return False
+        elif method == M_SYMPLECTIC_EULER:
+            if not _stage_kick_drift(h, Sb, Nb, fb, ppb, planes, h, max_abs, d):
+                return False
+        elif method == M_MIDPOINT:
+            _stage_axpy(0.5 * h, True, False, Sb, Sb, Tb, fb, ppb, g, flags, cb, planes, h,
+                        max_abs, d)
+            c2 = _coupled(b, 2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
+                          h, f, fxv, lst, c2, nc, d)
+            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 4, S, T, N, f, pp, ctrl)
+            if not _stage_axpy(h, False, False, Tb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+                               max_abs, d):
+                return False
+        elif method == M_RK4:
+            _rk4_block(1, 0.5 * h, sched, b, 2, S, S, T, N, K, f, pp, g, flags, ctrl, d)
+            c2 = _coupled(b, 2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
+                          h, f, fxv, lst, c2, nc, d)
+            _rk4_block(2, 0.5 * h, sched, b, 4, T, S, T, N, K, f, pp, g, flags, ctrl, d)
+            c3 = _coupled(b, 3, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
+                          h, f, fxv, lst, c3, nc, d)
+            _rk4_block(3, h, sched, b, 6, T, S, T, N, K, f, pp, g, flags, ctrl, d)
+            c4 = _coupled(b, 4, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes, h,
+                          f, fxv, lst, c4, nc, d)
+            _rk4_block(4, h / 6.0, sched, b, 8, T, S, N, N, K, f, pp, g, flags, ctrl, d)
+            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 8, S, T, N, f, pp, ctrl)
+            if not _collide_bounded(ppb, Nb, Sb, planes, fb, h, max_abs, d):
+                return False
+        elif method == M_VERLET:
+            # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
+            _stage_verlet_predict(h, Sb, Tb, Nb, fb, ppb, g, flags, cb, d)
+            c2 = _coupled(b, 2, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f,
+                          fxv, lst, c2, nc, d)
+            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 4, S, T, N, f, pp, ctrl)
+            if not _stage_verlet_correct(h, Tb, Sb, Nb, Nb, fb, ppb, planes, max_abs, d):
+                return False
+        else:
+            return False  # not an explicit method (the callers never pass one)
+    return True
+
+
+@inline_kernel
+def _block(sched, b, col, S, T, N, f, pp, ctrl):
+    """The particles that row ``b`` of ``sched`` adds in column ``col``, of the arrays a stage
+    pass reads and writes, as views."""
+    lo, hi = _span(sched, b, col)
+    return S[lo:hi], T[lo:hi], N[lo:hi], f[lo:hi], pp[:, lo:hi], ctrl[lo:hi]
+
+
+@inline_kernel
+def _rk4_block(k, c, sched, b, col, X, S, out, A, K, f, pp, g, flags, ctrl, d):
+    """RK4 stage k on the particles that row ``b`` of ``sched`` adds in column ``col``, in the
+    flat kernels' loops (a few arrays each, so they vectorise): K = [X_v, f/m] into the
+    scratch ``K``; then A = K (k = 1) or A + 2 K (k = 2, 3) and out = S + c K, the particles'
+    own forces at out starting the next stage; or out = S + c (A + K) (k = 4)."""
+    lo, hi = _span(sched, b, col)
+    m = pp[PP_M, lo:hi]
+    minv = pp[PP_MINV, lo:hi]
+    Xb = X[lo:hi]
+    fb = f[lo:hi]
+    Kb = K[:hi - lo]
+    _gather_block(Xb, fb, minv, Kb, d)
+    kf = Kb.reshape(Kb.size)
+    sf = S[lo:hi].reshape(kf.size)
+    of = out[lo:hi].reshape(kf.size)
+    af = A[lo:hi].reshape(kf.size)
+    if k == 1:
+        for s in range(kf.size):
+            af[s] = kf[s]
+        for s in range(kf.size):
+            of[s] = sf[s] + c * kf[s]
+    elif k < 4:
+        for s in range(kf.size):
+            af[s] = af[s] + 2.0 * kf[s]
+        for s in range(kf.size):
+            of[s] = sf[s] + c * kf[s]
+    else:
+        for s in range(kf.size):
+            of[s] = sf[s] + c * (af[s] + kf[s])
+    if k < 4:
+        _own_forces_block(m, minv, pp[PP_DRAG, lo:hi], pp[:, lo:hi], g, flags, ctrl[lo:hi],
+                          out[lo:hi], fb, d)
+
+
+# called by every RK4 stage: kernels of their own, compiled once rather than once per stage
+
+@kernel
+def _gather_block(X, f, minv, K, d):
+    """K = [X_v, f/m] for a block."""
+    for i in range(X.shape[0]):
+        for a in range(d):
+            K[i, 0, a] = X[i, 1, a]
+            K[i, 1, a] = f[i, a] * minv[i]
+
+
+@kernel
+def _own_forces_block(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
+    """``particle_forces_by_row`` for a block."""
+    particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d)
+
+
+@inline_kernel
+def _collide_bounded(pp, N, S, planes, f, h, max_abs, d):
+    """The end of a step for a block: the collisions of its particles (start state ``S``),
+    then whether every entry of ``N`` is finite and within ``max_abs``."""
+    if planes.shape[0] > 0:
+        for i in range(N.shape[0]):
+            collide_particle(pp, N, S, planes, f, h, i, d)
+    nf = N.reshape(N.size)
+    bad = 0
+    for s in range(nf.size):
+        bad |= not abs(nf[s]) <= max_abs  # also catches NaN; no early exit, so it vectorises
+    return bad == 0
+
+
+@inline_kernel
+def _span(sched, b, col):
+    """The range that row ``b`` of ``sched`` adds in column ``col``: from the previous row's
+    frontier to its own."""
+    return (sched[b - 1, col] if b > 0 else 0), sched[b, col]
+
+
+@inline_kernel
+def _coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv, lst, c,
+             nc, d):
+    """Stage k's forces at state ``T`` (time ``t``) in block ``b``, after the particles' own:
+    the springs of the block, the vortices and the user field (which only one-row schedules
+    have), then the contact forces of the listed particles the stage's pass now reaches, from
+    place ``c`` of the list; returns the place reached."""
+    lo, hi = _span(sched, b, 2 * k - 1)
+    add_spring_range(T, sp_ij, sp_par, lo, hi, f, fxv[1:].reshape(fxv[1:].size), d)
+    if vort.shape[0] > 0:
+        add_vortices(T, vort, f)
+    if field != 0:
+        copy_xv(T, fxv)
+        call_field(field, t, fxv[1], fxv[2], f)
+    reach = sched[b, 2 * k]
+    end = c
+    while end < nc and lst[end] < reach:
+        end += 1
+    add_listed_contacts(pp, T, S, planes, h, f, lst, c, end)
+    return end
 
 
 # The stage passes: f holds the full force at the stage state T (a pass that ``test``s adds
@@ -95,7 +240,7 @@ def _stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, m
     """out = S + c k (Euler; the midpoint stages); the last pass if not ``refresh``."""
     grav, drag, control, magnetic = _particle_flags(flags)
     contacts = test and planes.shape[0] > 0
-    for i in range(T.shape[0]):
+    for i in range(S.shape[0]):
         if contacts:
             contact_force(pp, T, S, planes, h, f, i, d)
         minv = pp[PP_MINV, i]
@@ -128,40 +273,6 @@ def _stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
 
 
 @kernel
-def _stage_rk4(first, c, T, S, out, A, f, pp, g, flags, ctrl, d):
-    """RK4 stages 1-3: A = k (the first) or A + 2 k; out = S + c k; refresh."""
-    grav, drag, control, magnetic = _particle_flags(flags)
-    for i in range(T.shape[0]):
-        minv = pp[PP_MINV, i]
-        for a in range(d):
-            kx = T[i, 1, a]
-            kv = f[i, a] * minv
-            if first:
-                A[i, 0, a] = kx
-                A[i, 1, a] = kv
-            else:
-                A[i, 0, a] = A[i, 0, a] + 2.0 * kx
-                A[i, 1, a] = A[i, 1, a] + 2.0 * kv
-            out[i, 0, a] = S[i, 0, a] + c * kx
-            out[i, 1, a] = S[i, 1, a] + c * kv
-        particle_force(pp, g, grav, drag, control, magnetic, ctrl, out, f, i, d)
-
-
-@kernel
-def _stage_rk4_last(c, T, S, out, A, f, pp, planes, h, max_abs, d):
-    """RK4 stage 4: out = S + c (A + k) with c = h / 6, i.e. S + h (k1 + 2 k2 + 2 k3 + k4) / 6;
-    last pass."""
-    for i in range(T.shape[0]):
-        minv = pp[PP_MINV, i]
-        for a in range(d):
-            out[i, 0, a] = S[i, 0, a] + c * (A[i, 0, a] + T[i, 1, a])
-            out[i, 1, a] = S[i, 1, a] + c * (A[i, 1, a] + f[i, a] * minv)
-        if not _finish(pp, out, S, planes, f, h, max_abs, i, d):
-            return False
-    return True
-
-
-@kernel
 def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
     """A_v = a0; out = [x + h v + h^2/2 a0, v + h a0]; refresh."""
     grav, drag, control, magnetic = _particle_flags(flags)
@@ -179,7 +290,7 @@ def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
 @kernel
 def _stage_verlet_correct(h, T, S, out, A, f, pp, planes, max_abs, d):
     """out = [T_x, v + h/2 (a0 + a1)]; last pass."""
-    for i in range(T.shape[0]):
+    for i in range(S.shape[0]):
         minv = pp[PP_MINV, i]
         for a in range(d):
             out[i, 0, a] = T[i, 0, a]
@@ -208,4 +319,44 @@ def _particle_flags(flags):
             flags[F_MAGNETIC] != 0)
 
 
-__all__ = ["step_fused"]
+#: particles per block of a ``stage_schedule``: a block's states, forces and parameters, about
+#: 180 bytes per 2-D particle, stay in the L2 cache from the first stage to the last
+BLOCK = 512
+
+
+def stage_schedule(n: int, sp_ij: np.ndarray, blocked: bool = True,
+                   block: int = BLOCK) -> np.ndarray:
+    """The schedule ``step_fused`` follows, ``(n_blocks, 9)`` int64 (plain Python, for the
+    callers): row b holds how many particles have their own forces summed (column 0) and, for
+    each stage k = 1..4, how many springs have been added (column 2k - 1) and how many particles
+    have been through the stage's pass (column 2k), once block b is done.
+
+    A stage adds springs in their order and may add spring s once both its ends have been
+    through the previous stage; it may pass particle i once every spring at i is added. Adding
+    each particle's forces in the same order keeps the step bitwise that of a pass over all
+    particles per stage, while a block's data stays in the cache for all of its stages: for a
+    chain, whose springs join neighbours in order, each stage lags the one before by a particle.
+    A scene whose springs jump far ahead gains nothing (the frontiers wait for the last block),
+    and one with vortices or a user field, which need every particle at the stage state,
+    takes a single row (``blocked=False``).
+    """
+    m = sp_ij.shape[0]
+    if not blocked or n <= block:
+        return np.array([[n] + [m, n] * 4], dtype=np.int64)
+    ends = sp_ij.max(axis=1) + 1 if m else np.zeros(0, dtype=np.int64)
+    spring_needs = np.maximum.accumulate(ends)  # particles through stage k-1 for springs[:s+1]
+    last = np.full(n, -1, dtype=np.int64)  # the last spring at each particle
+    order = np.arange(m, dtype=np.int64)
+    np.maximum.at(last, sp_ij[:, 0], order)
+    np.maximum.at(last, sp_ij[:, 1], order)
+    particle_needs = np.maximum.accumulate(last + 1)  # springs added for particles[:i+1]
+    p = np.minimum(np.arange(1, -(-n // block) + 1, dtype=np.int64) * block, n)
+    columns = [p]
+    for _ in range(4):
+        s = np.searchsorted(spring_needs, p, side="right")
+        p = np.minimum(p, np.searchsorted(particle_needs, s, side="right"))
+        columns += [s, p]
+    return np.stack(columns, axis=1).astype(np.int64)
+
+
+__all__ = ["BLOCK", "stage_schedule", "step_fused"]

@@ -60,7 +60,7 @@ def deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
     set_particle_forces(pp, g, flags, ctrl, Y, f)
     add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv)
     if nc > 0:
-        add_listed_contacts(pp, Y, Yc, planes, h, f, lst, nc)
+        add_listed_contacts(pp, Y, Yc, planes, h, f, lst, 0, nc)
     tested = nc < 0 and planes.shape[0] > 0
     if d == 2:
         _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, 2)
@@ -240,16 +240,16 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
 
 @kernel
 def _advance_streamed_2d(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                         planes, work, fxv, max_abs):
+                         planes, work, fxv, max_abs, sched):
     return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
-                             vort, planes, work, fxv, max_abs, 2)
+                             vort, planes, work, fxv, max_abs, sched, 2)
 
 
 @kernel
 def _advance_streamed_3d(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                         planes, work, fxv, max_abs):
+                         planes, work, fxv, max_abs, sched):
     return _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
-                             vort, planes, work, fxv, max_abs, 3)
+                             vort, planes, work, fxv, max_abs, sched, 3)
 
 
 #: ``advance`` for an explicit method with the streamed steps of :mod:`sim.kernels.fused`, by
@@ -267,7 +267,7 @@ def use_streamed(method: int, state_size: int) -> bool:
 
 @kernel
 def _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-                      planes, work, fxv, max_abs, d):
+                      planes, work, fxv, max_abs, sched, d):
     """``advance`` with streamed steps, ``d`` a literal 2 or 3. The steps alternate between
     ``Y`` and ``work[W_Y0]`` (each reads one and writes the other), so the start of a step,
     which the collisions and the rollback need, is never copied; the final state is always left
@@ -279,7 +279,7 @@ def _advance_streamed(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_i
         S = B if in_b else Y
         N = Y if in_b else B
         if not step_fused(method, t0 + k * dt, dt, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par,
-                          vort, planes, work, fxv, max_abs, d):
+                          vort, planes, work, fxv, max_abs, sched, d):
             if in_b:
                 _copy(Y.reshape(size), B.reshape(size))
             return DIVERGED, k
