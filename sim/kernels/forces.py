@@ -125,24 +125,38 @@ def _add_magnetic(pp, Y, f, i, d):
 
 
 @inline_kernel
-def add_springs(Y, sp_ij, sp_par, f, g):
+def add_springs(Y, sp_ij, sp_par, f, fxv):
     """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
 
     f_i = -[ks (L - r) + kd (dv . dx) / L] dx / L,   f_j = -f_i.
 
     At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
-    coincident end points give a finite force. ``g`` (flat, at least n d entries) is scratch.
+    coincident end points give a finite force. ``fxv[1:]`` is scratch (see ``copy_xv``).
     """
     if f.shape[1] == 2:
-        add_spring_range(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, g, 2)
+        add_spring_span(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, fxv, 2)
     else:
-        add_spring_range(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, g, 3)
+        add_spring_span(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, fxv, 3)
 
 
 #: consecutive springs (i + k, j + k) that ``add_spring_range`` evaluates as a run
 RUN_MIN = 8
 #: springs per chunk of a run (``add_spring_run``): its forces stay in the L1 cache
 RUN_CHUNK = 512
+#: fewer springs than this are added inline: a kernel call (about 40 ns) would cost a small
+#: scene more than its springs
+CALL_MIN = 64
+
+
+@inline_kernel
+def add_spring_span(Y, sp_ij, sp_par, lo, hi, f, fxv, d):
+    """Springs ``lo`` to ``hi - 1`` in order: ``add_spring_range``, or for a few springs the
+    same one by one, inline (bitwise the same)."""
+    if hi - lo < CALL_MIN:
+        for s in range(lo, hi):
+            add_spring(Y, sp_ij[s, 0], sp_ij[s, 1], sp_par, s, f, d)
+    else:
+        add_spring_range(Y, sp_ij, sp_par, lo, hi, f, fxv[1:].reshape(fxv[1:].size), d)
 
 
 @kernel
@@ -308,7 +322,7 @@ def add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv):
     the user field (which sees the whole state). Each is skipped when the scene has none.
     Inlined: a call per derivative would cost a small scene more than the checks."""
     if sp_ij.shape[0] > 0:
-        add_springs(Y, sp_ij, sp_par, f, fxv[1:].reshape(fxv[1:].size))
+        add_springs(Y, sp_ij, sp_par, f, fxv)
     if vort.shape[0] > 0:
         add_vortices(Y, vort, f)
     if field != 0:

@@ -23,7 +23,7 @@ import numpy as np
 from .contact import add_listed_contacts, collide_particle, contact_force, list_contacts
 from .field import call_field
 from .forces import (
-    add_spring_range,
+    add_spring_span,
     add_vortices,
     copy_xv,
     particle_force,
@@ -215,7 +215,7 @@ def _coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f,
     have), then the contact forces of the listed particles the stage's pass now reaches, from
     place ``c`` of the list; returns the place reached."""
     lo, hi = _span(sched, b, 2 * k - 1)
-    add_spring_range(T, sp_ij, sp_par, lo, hi, f, fxv[1:].reshape(fxv[1:].size), d)
+    add_spring_span(T, sp_ij, sp_par, lo, hi, f, fxv, d)
     if vort.shape[0] > 0:
         add_vortices(T, vort, f)
     if field != 0:
