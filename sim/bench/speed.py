@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     full = costs["full chain scene"]
     for name, cost in costs.items():
         ratio = paired_ratio(cost, full)
-        print(f"  {name:<22}{statistics.median(cost):8.1f}   {ratio:5.2f} x full")
+        print(f"  {name:<22}{statistics.median(cost):8.1f}   {ratio:6.3f} x full")  # vs 1/3
 
     print("\nFirst call in a fresh process: import sim + build + first rk4 step (s)")
     with tempfile.TemporaryDirectory() as tmp:
