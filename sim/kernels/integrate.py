@@ -99,22 +99,21 @@ def _axpy(out, y, h, k):
 
 
 @kernel
-def step_once(method, t, h, Y, yf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
-              work, fxv):
-    """Advance ``Y`` in place by one step of length ``h`` with integrator ``method``.
+def step_once(method, t, h, S, N, sf, nf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+              planes, work, fxv):
+    """One step of length ``h`` with integrator ``method`` from state ``S`` into ``N``
+    (distinct arrays; of the rows of ``work`` only ``W_Y0`` may be one of them).
 
-    ``yf`` is ``Y`` seen flat and ``Wf`` is ``work`` seen flat, ``(WORK_ROWS, 2 n d)``; row
-    ``W_Y0`` holds ``Y``'s values (the state at the start of the step). Each stage's derivative
-    is stored in a row of ``work`` and the states are combined in flat (vectorised) loops.
-    Returns 0, or -1 when the implicit solve broke down.
+    ``sf``, ``nf`` and ``Wf`` are ``S``, ``N`` and ``work`` seen flat (``Wf`` is
+    ``(WORK_ROWS, 2 n d)``; a reshape inside costs a small scene's step 10 ns each). Each
+    stage's derivative is stored in a row of ``work`` and the states are combined in flat
+    (vectorised) loops. Returns 0, or -1 when the implicit solve broke down.
     """
-    n, _, d = Y.shape
-    y = Wf[W_Y0]
-    Y0 = work[W_Y0]
+    n, _, d = S.shape
     lst = Wf[W_CONTACTS]
     nc = -1  # one-stage methods test the contacts in their single pass
     if planes.shape[0] > 0 and (method == M_MIDPOINT or method == M_RK4 or method == M_VERLET):
-        nc = contact_list(pp, Y0, planes, lst)
+        nc = contact_list(pp, S, planes, lst)
     K1 = work[W_K1]
     K2 = work[W_K2]
     T = work[W_TMP]
@@ -122,70 +121,71 @@ def step_once(method, t, h, Y, yf, Wf, field, pp, g, flags, ctrl, sp_ij, sp_par,
     k2 = Wf[W_K2]
     tmp = Wf[W_TMP]
     if method == M_EULER:
-        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(yf, y, h, k1)
+        _axpy(nf, sf, h, k1)
     elif method == M_SYMPLECTIC_EULER:
         # v' = v + h a(x, v, t); x' = x + h v'
-        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         if d == 2:
-            _kick_drift(Y, K1, h, 2)
+            _kick_drift(S, N, K1, h, 2)
         else:
-            _kick_drift(Y, K1, h, 3)
+            _kick_drift(S, N, K1, h, 3)
     elif method == M_MIDPOINT:
-        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(tmp, y, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+        _axpy(tmp, sf, 0.5 * h, k1)
+        deriv(t + 0.5 * h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
               planes, work, fxv)
-        _axpy(yf, y, h, k2)
+        _axpy(nf, sf, h, k2)
     elif method == M_RK4:
         K3 = work[W_K3]
         K4 = work[W_K4]
-        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _axpy(tmp, y, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+        _axpy(tmp, sf, 0.5 * h, k1)
+        deriv(t + 0.5 * h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
               planes, work, fxv)
-        _axpy(tmp, y, 0.5 * h, k2)
-        deriv(t + 0.5 * h, T, Y0, K3, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+        _axpy(tmp, sf, 0.5 * h, k2)
+        deriv(t + 0.5 * h, T, S, K3, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
               planes, work, fxv)
-        _axpy(tmp, y, h, Wf[W_K3])
-        deriv(t + h, T, Y0, K4, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        _axpy(tmp, sf, h, Wf[W_K3])
+        deriv(t + h, T, S, K4, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
-        _rk4_combine(yf, y, h, k1, k2, Wf[W_K3], Wf[W_K4])
+        _rk4_combine(nf, sf, h, k1, k2, Wf[W_K3], Wf[W_K4])
     elif method == M_VERLET:
         # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-        deriv(t, Y, Y0, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+        deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         hh = 0.5 * h * h
         for i in range(n):
             for a in range(d):
-                T[i, 0, a] = Y[i, 0, a] + h * Y[i, 1, a] + hh * K1[i, 1, a]
-                T[i, 1, a] = Y[i, 1, a] + h * K1[i, 1, a]
-        deriv(t + h, T, Y0, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+                T[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * K1[i, 1, a]
+                T[i, 1, a] = S[i, 1, a] + h * K1[i, 1, a]
+        deriv(t + h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         for i in range(n):
             for a in range(d):
-                Y[i, 0, a] = T[i, 0, a]
-                Y[i, 1, a] += 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
+                N[i, 0, a] = T[i, 0, a]
+                N[i, 1, a] = S[i, 1, a] + 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
     elif method == M_IMPLICIT_EULER:
-        # the derivative leaves f0 in fxv[0]; its output D is scratch (work[W_K4])
-        deriv(t, Y, Y0, work[W_K4], h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+        # solved in place in N; the derivative leaves f0 in fxv[0], its output D is scratch
+        _copy(nf, sf)
+        deriv(t, N, S, work[W_K4], h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
               planes, work, fxv)
-        if implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, fxv[1, 0]) < 0:
+        if implicit_euler_step(h, N, pp, sp_ij, sp_par, work, fxv, fxv[1, 0]) < 0:
             return -1
     return 0
 
 
 @inline_kernel
-def _kick_drift(Y, K, h, d):
-    """v += h a; x += h v (symplectic Euler), with ``d`` a constant once inlined."""
-    for i in range(Y.shape[0]):
+def _kick_drift(S, N, K, h, d):
+    """v' = v + h a; x' = x + h v' (symplectic Euler), with ``d`` a constant once inlined."""
+    for i in range(S.shape[0]):
         for a in range(d):
-            Y[i, 1, a] += h * K[i, 1, a]
-            Y[i, 0, a] += h * Y[i, 1, a]
+            N[i, 1, a] = S[i, 1, a] + h * K[i, 1, a]
+            N[i, 0, a] = S[i, 0, a] + h * N[i, 1, a]
 
 
 @kernel
@@ -218,24 +218,31 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
     """Run ``nsteps`` steps of length ``dt`` from time ``t0``; returns (status, steps done).
 
     ``field`` is the address of a user force field, 0 for none. On divergence ``Y`` holds the last
-    finite state and the step count excludes the bad step. (``advance_streamed`` is the same for
-    the explicit methods on large scenes.)
+    finite state and the step count excludes the bad step. The steps alternate between ``Y``
+    and ``work[W_Y0]`` (each reads one and writes the other), so the start of a step, which the
+    collisions and the rollback need, is never copied; the final state is always left in ``Y``.
+    (``advance_streamed`` is the same for the explicit methods on large scenes.)
     """
     size = Y.size
-    y = Y.reshape(size)
     Wf = work.reshape((work.shape[0], size))
-    y0 = Wf[W_Y0]
-    Y0 = work[W_Y0]
+    yf = Y.reshape(size)
+    B = work[W_Y0]
+    bf = Wf[W_Y0]
+    in_b = False  # whether the current state is in B
+    done = nsteps
     for k in range(nsteps):
-        _copy(y0, y)
-        failed = step_once(method, t0 + k * dt, dt, Y, y, Wf, field, pp, g, flags, ctrl, sp_ij,
-                           sp_par, vort, planes, work, fxv)
+        S, sf, N, nf = (B, bf, Y, yf) if in_b else (Y, yf, B, bf)
+        failed = step_once(method, t0 + k * dt, dt, S, N, sf, nf, Wf, field, pp, g, flags, ctrl,
+                           sp_ij, sp_par, vort, planes, work, fxv)
         if planes.shape[0] > 0:
-            collide(pp, Y, Y0, planes, fxv[0], dt)
-        if failed or not _bounded(y, max_abs):
-            _copy(y, y0)
-            return DIVERGED, k
-    return OK, nsteps
+            collide(pp, N, S, planes, fxv[0], dt)
+        if failed or not _bounded(nf, max_abs):
+            done = k
+            break
+        in_b = not in_b
+    if in_b:
+        _copy(yf, bf)
+    return (OK if done == nsteps else DIVERGED), done
 
 
 @kernel
