@@ -131,7 +131,7 @@ def test_schedule_keeps_every_stage_behind_the_one_before(graph) -> None:
     n, sp_ij, block = graph
     sched = stage_schedule(n, sp_ij, block=block)
     m = len(sp_ij)
-    assert sched.shape == (max(1, -(-n // block)), 9) if n > block else (1, 9)
+    assert sched.shape == ((-(-n // block), 9) if n > block else (1, 9))
     assert (np.diff(sched, axis=0) >= 0).all()
     assert sched[-1].tolist() == [n] + [m, n] * 4
     last = np.full(n, -1)

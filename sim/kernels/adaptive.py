@@ -10,7 +10,8 @@ derivative is re-evaluated, since the collision changed the state).
 import math
 
 from .contact import collide, contact_list
-from .integrate import _bounded, _copy, deriv
+from .fused import bounded
+from .integrate import _copy, deriv
 from .jit import kernel
 from .layout import (
     DIVERGED,
@@ -138,7 +139,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
         t = t_end if last else t + hs
         if planes.shape[0] > 0:
             collide(pp, Y, Y0, planes, fxv[0], hs)
-        if not _bounded(y, max_abs):
+        if not bounded(y, max_abs):
             _copy(y, Wf[W_Y0])
             return DIVERGED, t - hs, hs
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))

@@ -193,10 +193,15 @@ def _collide_bounded(pp, N, S, planes, f, h, max_abs, d):
     if planes.shape[0] > 0:
         for i in range(N.shape[0]):
             collide_particle(pp, N, S, planes, f, h, i, d)
-    nf = N.reshape(N.size)
+    return bounded(N.reshape(N.size), max_abs)
+
+
+@inline_kernel
+def bounded(y, max_abs):
+    """Whether every entry of the flat state ``y`` is finite and at most ``max_abs``."""
     bad = 0
-    for s in range(nf.size):
-        bad |= not abs(nf[s]) <= max_abs  # also catches NaN; no early exit, so it vectorises
+    for s in range(y.shape[0]):
+        bad |= not abs(y[s]) <= max_abs  # also catches NaN; no early exit, so it vectorises
     return bad == 0
 
 

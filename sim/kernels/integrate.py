@@ -13,7 +13,7 @@ address of a user force field (0 for none, see :mod:`sim.kernels.field`).
 
 from .contact import add_listed_contacts, collide, contact_force, contact_list
 from .forces import add_coupled_forces, set_particle_forces
-from .fused import step_fused
+from .fused import bounded, step_fused
 from .implicit import implicit_euler_step
 from .jit import inline_kernel, kernel
 from .layout import (
@@ -203,15 +203,6 @@ def _copy(dst, src):
         dst[s] = src[s]
 
 
-@inline_kernel
-def _bounded(y, max_abs):
-    """Whether every entry of the flat state ``y`` is finite and at most ``max_abs``."""
-    bad = 0
-    for s in range(y.shape[0]):
-        bad |= not abs(y[s]) <= max_abs  # also catches NaN; no early exit, so it vectorises
-    return bad == 0
-
-
 @kernel
 def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
             work, fxv, max_abs):
@@ -236,7 +227,7 @@ def advance(Y, t0, dt, nsteps, method, field, pp, g, flags, ctrl, sp_ij, sp_par,
                            sp_ij, sp_par, vort, planes, work, fxv)
         if planes.shape[0] > 0:
             collide(pp, N, S, planes, fxv[0], dt)
-        if failed or not _bounded(nf, max_abs):
+        if failed or not bounded(nf, max_abs):
             done = k
             break
         in_b = not in_b
