@@ -21,7 +21,7 @@ from sim.kernels import integrate as kint
 from sim.kernels.contact import contact_list
 from sim.kernels.fused import stage_schedule
 from sim.kernels.integrate import FUSED_MIN_STATE
-from sim.kernels.layout import PL_EPS, PL_N, PL_P, PL_REST, PP_MINV
+from sim.kernels.layout import PL_EPS, PL_N, PL_P, PL_REST, PP_MINV, SP_KS
 from sim.system import METHOD_CODES
 
 N = 7
@@ -209,3 +209,23 @@ def test_blocked_steps_equal_flat_steps_and_one_block_bitwise(d: int, method: st
         assert wrong.size == 0, f"particles {wrong[:5]} differ"
     on_floor = np.abs(blocked.x[: n // 3, 1]) < 1e-9
     assert on_floor.mean() > 0.5  # the contacts held
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_blocked_divergence_stops_where_the_flat_steps_stop_with_the_last_finite_state(
+        method: str) -> None:
+    """Stiff springs at a step far beyond their stable one: the blocked kernels give up at the
+    same step as the flat ones, with the same last finite state, and say so."""
+    d = 2
+    n = FUSED_MIN_STATE // (2 * d) + 1000
+    blocked, flat = (_floor_chains(d, n, seed=6) for _ in range(2))
+    for ps in (blocked, flat):
+        ps.packed().sp_par[SP_KS] *= 1e4
+    with pytest.raises(sim.DivergenceError, match=method):
+        blocked.run(1.0, 0.01, method)
+    status, done = kint.advance(flat.state_view, 0.0, 0.01, 100, METHOD_CODES[method],
+                                *flat.kernel_args, flat.max_abs)
+    assert status != 0
+    assert blocked.t == pytest.approx(done * 0.01)
+    assert np.isfinite(blocked.state_view).all()
+    np.testing.assert_array_equal(blocked.state_view, flat.state_view)
