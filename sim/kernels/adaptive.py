@@ -10,8 +10,9 @@ derivative is re-evaluated, since the collision changed the state).
 import math
 
 from .contact import collide, contact_list
+from .forces import fixed_force
 from .fused import bounded
-from .integrate import _copy, deriv
+from .integrate import _copy, deriv, deriv_again
 from .jit import kernel
 from .layout import (
     DIVERGED,
@@ -93,6 +94,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
     Yn = work[W_YNEW]
     lst = Wf[W_CONTACTS]
     nc = contact_list(pp, Y, planes, lst) if planes.shape[0] > 0 else 0
+    fixed = fixed_force(nc, field, flags, sp_ij, vort)
     t = t0
     deriv(t, Y, Y, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
           fxv)
@@ -108,23 +110,23 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
         if hs <= 1e-14 * max(1.0, abs(t)):
             return STEP_UNDERFLOW, t, h
         _combine(T, Y, hs, A21, K1, 0.0, K1, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv(t + C2 * hs, T, Y, K2, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + C2 * hs, T, Y, K2, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         _combine(T, Y, hs, A31, K1, A32, K2, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv(t + C3 * hs, T, Y, K3, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + C3 * hs, T, Y, K3, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         _combine(T, Y, hs, A41, K1, A42, K2, A43, K3, 0.0, K1, 0.0, K1)
-        deriv(t + C4 * hs, T, Y, K4, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + C4 * hs, T, Y, K4, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         _combine(T, Y, hs, A51, K1, A52, K2, A53, K3, A54, K4, 0.0, K1)
-        deriv(t + C5 * hs, T, Y, K5, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + C5 * hs, T, Y, K5, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         _combine(T, Y, hs, A61, K1, A62, K2, A63, K3, A64, K4, A65, K5)
-        deriv(t + hs, T, Y, K6, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + hs, T, Y, K6, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         _combine(Yn, Y, hs, B1, K1, B3, K3, B4, K4, B5, K5, B6, K6)
-        deriv(t + hs, Yn, Y, K7, hs, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + hs, Yn, Y, K7, hs, lst, nc, fixed, field, pp, g, flags, ctrl,
+                    sp_ij, sp_par, vort, planes, work, fxv)
         stats[2] += 6
         err = _error_norm(Y, Yn, hs, K1, K3, K4, K5, K6, K7, rtol, atol)
         if not err <= 1.0:  # also rejects a NaN error
@@ -150,6 +152,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, field, pp, g, flags, ct
             h = min(h_max, hs * fac)
         if planes.shape[0] > 0:
             nc = contact_list(pp, Y, planes, lst)  # the collisions changed the state
+            fixed = fixed_force(nc, field, flags, sp_ij, vort)
             deriv(t, Y, Y, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
                   work, fxv)
             stats[2] += 1

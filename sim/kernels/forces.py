@@ -78,6 +78,20 @@ def particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
 
 
 @inline_kernel
+def fixed_force(nc, field, flags, sp_ij, vort):
+    """Whether every particle's force stays the same over a step: the scene has no force that
+    depends on the state or the time (only gravity and the control force, which the caller
+    sets between steps) and no particle is in contact (``nc``, the step's contact count, is 0;
+    -1 means the scene has no planes)."""
+    if nc > 0 or field != 0 or sp_ij.shape[0] > 0 or vort.shape[0] > 0:
+        return False
+    for k in range(flags.shape[0]):
+        if flags[k] != 0 and k != F_GRAVITY and k != F_CONTROL:
+            return False
+    return True
+
+
+@inline_kernel
 def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
     """Set ``f[i]`` to the forces on particle i alone: gravity m g (free particles only), drag
     -k v, the control force u and the Lorentz force q v x B (``_add_magnetic``). The flags say

@@ -26,6 +26,7 @@ from .forces import (
     add_spring_span,
     add_vortices,
     copy_xv,
+    fixed_force,
     particle_force,
     particle_forces_by_row,
 )
@@ -73,13 +74,16 @@ def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
     listed = planes.shape[0] > 0 and method != M_EULER and method != M_SYMPLECTIC_EULER
     nc = 0  # the contact list so far, then each stage's place in it
     c1 = c2 = c3 = c4 = 0
+    steady = fixed_force(0, field, flags, sp_ij, vort)
     for b in range(sched.shape[0]):
         lo, hi = _span(sched, b, 0)
         Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 0, S, T, N, f, pp, ctrl)
         for i in range(Sb.shape[0]):
             particle_force(ppb, g, grav, drag, control, magnetic, cb, Sb, fb, i, d)
+        before = nc
         if listed:
             nc = list_contacts(pp, S, planes, lst, lo, hi, nc, d)
+        refresh = not (steady and nc == before)  # no contact in the block: its force is fixed
         c1 = _coupled(b, 1, sched, t, S, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv,
                       lst, c1, nc, d)
         Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 2, S, T, N, f, pp, ctrl)
@@ -100,16 +104,16 @@ def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
                                max_abs, d):
                 return False
         elif method == M_RK4:
-            _rk4_block(1, 0.5 * h, sched, b, 2, S, S, T, N, K, f, pp, g, flags, ctrl, d)
+            _rk4_block(1, 0.5 * h, refresh, sched, b, 2, S, S, T, N, K, f, pp, g, flags, ctrl, d)
             c2 = _coupled(b, 2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
                           h, f, fxv, lst, c2, nc, d)
-            _rk4_block(2, 0.5 * h, sched, b, 4, T, S, T, N, K, f, pp, g, flags, ctrl, d)
+            _rk4_block(2, 0.5 * h, refresh, sched, b, 4, T, S, T, N, K, f, pp, g, flags, ctrl, d)
             c3 = _coupled(b, 3, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
                           h, f, fxv, lst, c3, nc, d)
-            _rk4_block(3, h, sched, b, 6, T, S, T, N, K, f, pp, g, flags, ctrl, d)
+            _rk4_block(3, h, refresh, sched, b, 6, T, S, T, N, K, f, pp, g, flags, ctrl, d)
             c4 = _coupled(b, 4, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes, h,
                           f, fxv, lst, c4, nc, d)
-            _rk4_block(4, h / 6.0, sched, b, 8, T, S, N, N, K, f, pp, g, flags, ctrl, d)
+            _rk4_block(4, h / 6.0, False, sched, b, 8, T, S, N, N, K, f, pp, g, flags, ctrl, d)
             Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 8, S, T, N, f, pp, ctrl)
             if not _collide_bounded(ppb, Nb, Sb, planes, fb, h, max_abs, d):
                 return False
@@ -135,11 +139,13 @@ def _block(sched, b, col, S, T, N, f, pp, ctrl):
 
 
 @inline_kernel
-def _rk4_block(k, c, sched, b, col, X, S, out, A, K, f, pp, g, flags, ctrl, d):
+def _rk4_block(k, c, refresh, sched, b, col, X, S, out, A, K, f, pp, g, flags, ctrl, d):
     """RK4 stage k on the particles that row ``b`` of ``sched`` adds in column ``col``, in the
     flat kernels' loops (a few arrays each, so they vectorise): K = [X_v, f/m] into the
-    scratch ``K``; then A = K (k = 1) or A + 2 K (k = 2, 3) and out = S + c K, the particles'
-    own forces at out starting the next stage; or out = S + c (A + K) (k = 4)."""
+    scratch ``K``; then A = K (k = 1) or A + 2 K (k = 2, 3) and out = S + c K; or
+    out = S + c (A + K) (k = 4). With ``refresh`` the particles' own forces at out then start
+    the next stage's force sum; without it (the last stage, or a block whose force is fixed
+    over the step) ``f`` is left as it is."""
     lo, hi = _span(sched, b, col)
     m = pp[PP_M, lo:hi]
     minv = pp[PP_MINV, lo:hi]
@@ -164,7 +170,7 @@ def _rk4_block(k, c, sched, b, col, X, S, out, A, K, f, pp, g, flags, ctrl, d):
     else:
         for s in range(kf.size):
             of[s] = sf[s] + c * (af[s] + kf[s])
-    if k < 4:
+    if refresh:
         _own_forces_block(m, minv, pp[PP_DRAG, lo:hi], pp[:, lo:hi], g, flags, ctrl[lo:hi],
                           out[lo:hi], fb, d)
 

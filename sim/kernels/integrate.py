@@ -3,7 +3,8 @@
 ``deriv`` is the seed's loop: clear the force accumulators, sum every force the scene has, gather
 ``[v, f/m]``. The integrators see only that function and the flat state ``y``; the symplectic ones
 also use the ``[x, v]`` split of each particle's block. Scenes too large for a core's cache take
-the streamed form of the same integrators in :mod:`sim.kernels.fused`. ``advance`` runs many
+the streamed form of the same integrators in :mod:`sim.kernels.fused`. A stage after the first
+sums the forces again only if they can have changed (``deriv_again``). ``advance`` runs many
 steps in one call, applying collisions after each step and stopping at the first non-finite or
 absurdly large state (which it rolls back to the last good one).
 
@@ -12,7 +13,7 @@ address of a user force field (0 for none, see :mod:`sim.kernels.field`).
 """
 
 from .contact import add_listed_contacts, collide, contact_force, contact_list
-from .forces import add_coupled_forces, set_particle_forces
+from .forces import add_coupled_forces, fixed_force, set_particle_forces
 from .fused import bounded, step_fused
 from .implicit import implicit_euler_step
 from .jit import inline_kernel, kernel
@@ -69,6 +70,22 @@ def deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vor
 
 
 @inline_kernel
+def deriv_again(t, Y, Yc, D, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
+                planes, work, fxv):
+    """``deriv`` at a later stage of a step, after the stage-1 ``deriv``. When the force is
+    ``fixed`` over the step (``fixed_force``) the accumulator still holds it, so only
+    [v, f/m] is gathered: the same numbers as summing it again, without the passes."""
+    if fixed:
+        if ctrl.shape[1] == 2:
+            _contact_and_gather(pp, Y, Yc, planes, h, fxv[0], D, False, 2)
+        else:
+            _contact_and_gather(pp, Y, Yc, planes, h, fxv[0], D, False, 3)
+    else:
+        deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
+              work, fxv)
+
+
+@inline_kernel
 def _contact_and_gather(pp, Y, Yc, planes, h, f, D, tested, d):
     """Add each particle's contact forces if ``tested``, then gather [v, f/m] (``d`` a constant
     once inlined, so the component loops unroll; the test is outside the loop, which then
@@ -114,6 +131,7 @@ def step_once(method, t, h, S, N, sf, nf, Wf, field, pp, g, flags, ctrl, sp_ij, 
     nc = -1  # one-stage methods test the contacts in their single pass
     if planes.shape[0] > 0 and (method == M_MIDPOINT or method == M_RK4 or method == M_VERLET):
         nc = contact_list(pp, S, planes, lst)
+    fixed = fixed_force(nc, field, flags, sp_ij, vort)  # for the later stages' deriv_again
     K1 = work[W_K1]
     K2 = work[W_K2]
     T = work[W_TMP]
@@ -136,8 +154,8 @@ def step_once(method, t, h, S, N, sf, nf, Wf, field, pp, g, flags, ctrl, sp_ij, 
         deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _axpy(tmp, sf, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + 0.5 * h, T, S, K2, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij,
+                    sp_par, vort, planes, work, fxv)
         _axpy(nf, sf, h, k2)
     elif method == M_RK4:
         K3 = work[W_K3]
@@ -145,14 +163,14 @@ def step_once(method, t, h, S, N, sf, nf, Wf, field, pp, g, flags, ctrl, sp_ij, 
         deriv(t, S, S, K1, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
         _axpy(tmp, sf, 0.5 * h, k1)
-        deriv(t + 0.5 * h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + 0.5 * h, T, S, K2, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij,
+                    sp_par, vort, planes, work, fxv)
         _axpy(tmp, sf, 0.5 * h, k2)
-        deriv(t + 0.5 * h, T, S, K3, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-              planes, work, fxv)
+        deriv_again(t + 0.5 * h, T, S, K3, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij,
+                    sp_par, vort, planes, work, fxv)
         _axpy(tmp, sf, h, Wf[W_K3])
-        deriv(t + h, T, S, K4, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
-              work, fxv)
+        deriv_again(t + h, T, S, K4, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                    vort, planes, work, fxv)
         _rk4_combine(nf, sf, h, k1, k2, Wf[W_K3], Wf[W_K4])
     elif method == M_VERLET:
         # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
@@ -163,8 +181,8 @@ def step_once(method, t, h, S, N, sf, nf, Wf, field, pp, g, flags, ctrl, sp_ij, 
             for a in range(d):
                 T[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * K1[i, 1, a]
                 T[i, 1, a] = S[i, 1, a] + h * K1[i, 1, a]
-        deriv(t + h, T, S, K2, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
-              work, fxv)
+        deriv_again(t + h, T, S, K2, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij, sp_par,
+                    vort, planes, work, fxv)
         for i in range(n):
             for a in range(d):
                 N[i, 0, a] = T[i, 0, a]

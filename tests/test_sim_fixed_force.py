@@ -1,0 +1,111 @@
+"""Scenes whose force cannot change within a step do not sum it again at every stage.
+
+With only gravity and the control force (held over a step) and no particle in contact, the
+force a multi-stage method sums at its first stage is the force of every later stage, so the
+kernels keep it (``sim.kernels.integrate.fixed_force``). A zero drag coefficient changes no
+number but makes the force depend on the velocity, so the same scene with ``ViscousDrag(0.0)``
+added sums the force at every stage: both must move bitwise alike, with contacts made and
+broken, bounces and pinned particles, in the flat kernels and in the streamed ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import DIMS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import sim
+from sim.kernels import integrate as kint
+from sim.kernels.integrate import FUSED_MIN_STATE
+from sim.system import METHOD_CODES
+
+MULTI_STAGE = ("midpoint", "rk4", "verlet", "rk45")
+
+
+def _fixed_force_scene(d: int, n: int, seed: int, *, resummed: bool, floor: bool = True,
+                       resting_upto: float = 1.0) -> sim.ParticleSystem:
+    """Particles under gravity and a random control force; with ``floor`` every third one of
+    the first ``resting_upto`` of them rests on it (pushed into it), the others fall onto it
+    and bounce; one is pinned (at rest)."""
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.0, 1.0, size=(n, d))
+    x[:, 1] = rng.uniform(0.0, 0.3, size=n)
+    v = rng.normal(size=(n, d))
+    resting = (np.arange(n) % 3 == 0) & (np.arange(n) < resting_upto * n)
+    if floor:
+        x[resting, 1] = 0.0
+        v[resting, 1] = 0.0
+    m = rng.uniform(0.5, 2.0, n)
+    m[1] = np.inf
+    v[1] = 0.0
+    ps = sim.ParticleSystem(x, v, m)
+    g = rng.normal(size=d)
+    g[1] = -9.81
+    u = rng.normal(size=(n, d))
+    u[:, 1] = -np.abs(u[:, 1])
+    ps.add(sim.Gravity(g), sim.ControlForce())
+    if resummed:
+        ps.add(sim.ViscousDrag(0.0))
+    if floor:
+        normal = np.zeros(d)
+        normal[1] = 1.0
+        ps.add(sim.Plane(np.zeros(d), normal, restitution=0.6, friction=0.4))
+    ps.set_control(u)
+    return ps
+
+
+def _pair(d: int, n: int, seed: int, floor: bool = True, resting_upto: float = 1.0
+          ) -> tuple[sim.ParticleSystem, sim.ParticleSystem]:
+    return tuple(_fixed_force_scene(d, n, seed, resummed=r, floor=floor,
+                                    resting_upto=resting_upto) for r in (False, True))
+
+
+@settings(max_examples=20, deadline=None)
+@given(d=st.sampled_from(DIMS), method=st.sampled_from(MULTI_STAGE),
+       seed=st.integers(0, 2**31 - 1), floor=st.booleans(), dt=st.sampled_from([1e-3, 2e-2]))
+def test_a_fixed_force_kept_over_a_step_moves_bitwise_as_one_summed_at_every_stage(
+        d: int, method: str, seed: int, floor: bool, dt: float) -> None:
+    kept, summed = _pair(d, 12, seed, floor)
+    for ps in (kept, summed):
+        ps.run(0.3, dt, method)
+    assert kept.t == summed.t
+    np.testing.assert_array_equal(kept.get_state(), summed.get_state())
+    assert np.isfinite(kept.get_state()).all()
+
+
+@pytest.mark.parametrize("d", DIMS)
+@pytest.mark.parametrize("method", ["midpoint", "rk4", "verlet"])
+def test_the_contacts_and_bounces_of_a_fixed_force_scene_are_those_of_a_summed_one(
+        d: int, method: str) -> None:
+    kept, summed = _pair(d, 30, seed=4)
+    resting = np.arange(30) % 3 == 0
+    for _ in range(50):  # step by step, so the control force can change between steps
+        for ps in (kept, summed):
+            ps.set_control(ps.control * 0.95)
+            ps.step(5e-3, method)
+    np.testing.assert_array_equal(kept.get_state(), summed.get_state())
+    assert np.abs(kept.x[resting, 1]).max() < 1e-9  # the resting ones stayed on the floor
+    assert (kept.x[:, 1] > -1e-9).all()  # the falling ones bounced, none went through
+
+
+@pytest.mark.parametrize("floor", [False, True])
+@pytest.mark.parametrize("method", ["midpoint", "rk4", "verlet"])
+def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: str,
+                                                                        floor: bool) -> None:
+    """The streamed kernels go in blocks: with the floor, the blocks of the first half of the
+    particles have contacts from the start, those of the second half as the particles land."""
+    d = 2
+    n = FUSED_MIN_STATE // (2 * d) + 100
+    kept, summed = _pair(d, n, seed=9, floor=floor, resting_upto=0.5)
+    flat = _fixed_force_scene(d, n, seed=9, resummed=False, floor=floor, resting_upto=0.5)
+    code = METHOD_CODES[method]
+    assert kint.use_streamed(code, kept.state_dim)
+    for ps in (kept, summed):
+        ps.run(0.2, 1e-3, method)
+    status, _ = kint.advance(flat.state_view, 0.0, 1e-3, 200, code, *flat.kernel_args,
+                             flat.max_abs)
+    assert status == 0
+    np.testing.assert_array_equal(kept.get_state(), summed.get_state())
+    np.testing.assert_array_equal(kept.get_state(), flat.get_state())
