@@ -76,13 +76,22 @@ def deriv_again(t, Y, Yc, D, h, lst, nc, fixed, field, pp, g, flags, ctrl, sp_ij
     ``fixed`` over the step (``fixed_force``) the accumulator still holds it, so only
     [v, f/m] is gathered: the same numbers as summing it again, without the passes."""
     if fixed:
-        if ctrl.shape[1] == 2:
-            _contact_and_gather(pp, Y, Yc, planes, h, fxv[0], D, False, 2)
-        else:
-            _contact_and_gather(pp, Y, Yc, planes, h, fxv[0], D, False, 3)
+        gather(pp, Y, fxv[0], D)
     else:
         deriv(t, Y, Yc, D, h, lst, nc, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes,
               work, fxv)
+
+
+@kernel
+def gather(pp, Y, f, D):
+    """D = [v, f/m] at state ``Y`` with the force ``f`` (a kernel of its own: inlined at each
+    stage of each method it would add seconds to the first compilation)."""
+    if f.shape[1] == 2:
+        for i in range(Y.shape[0]):
+            _gather(pp, Y, f, D, i, 2)
+    else:
+        for i in range(Y.shape[0]):
+            _gather(pp, Y, f, D, i, 3)
 
 
 @inline_kernel
