@@ -58,8 +58,10 @@ def _fixed_force_scene(d: int, n: int, seed: int, *, resummed: bool, floor: bool
 
 def _pair(d: int, n: int, seed: int, floor: bool = True, resting_upto: float = 1.0
           ) -> tuple[sim.ParticleSystem, sim.ParticleSystem]:
-    return tuple(_fixed_force_scene(d, n, seed, resummed=r, floor=floor,
-                                    resting_upto=resting_upto) for r in (False, True))
+    """The scene as it is, and with ``ViscousDrag(0.0)``."""
+    kept = _fixed_force_scene(d, n, seed, resummed=False, floor=floor, resting_upto=resting_upto)
+    summed = _fixed_force_scene(d, n, seed, resummed=True, floor=floor, resting_upto=resting_upto)
+    return kept, summed
 
 
 @settings(max_examples=20, deadline=None)
