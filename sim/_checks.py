@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -10,10 +11,11 @@ from numpy.typing import ArrayLike
 
 
 def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None,
-             *, allow_inf: bool = False) -> np.ndarray:
+             *, allow_inf: bool = False, allowed: str | None = None) -> np.ndarray:
     """``value`` as a C-contiguous float64 array, checked for shape and finiteness.
 
-    ``shape`` entries of ``None`` match any length.
+    ``shape`` entries of ``None`` match any length; ``allowed`` is the range a NaN error names
+    (by default finite, or a real number or inf).
     """
     try:
         arr = np.array(value, dtype=np.float64)  # a copy, C-contiguous, 0-d stays 0-d
@@ -25,23 +27,33 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
         if not ok:
             want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
             raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if allowed is None:
+        allowed = "a real number or inf" if allow_inf else "finite"
     if np.isnan(arr).any():
-        raise ValueError(f"{name} contains NaN")
+        raise ValueError(f"{name} must be {allowed}, got NaN{_where(arr, np.isnan(arr))}")
     if not allow_inf and np.isinf(arr).any():
-        raise ValueError(f"{name} must be finite, got an infinite value")
+        raise ValueError(f"{name} must be finite, got inf{_where(arr, np.isinf(arr))}")
     return arr
+
+
+def _where(arr: np.ndarray, bad: np.ndarray) -> str:
+    """`` at index i`` of the first bad entry of an array ('' for a scalar)."""
+    if arr.ndim == 0:
+        return ""
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    return f" at index {first[0] if len(first) == 1 else first}"
 
 
 def per_item(name: str, value: ArrayLike, count: int, *, what: str = "particle") -> np.ndarray:
     """A scalar broadcast to ``(count,)``, or an array of exactly ``count`` values."""
-    arr = as_array(name, value, allow_inf=True)
+    arr = as_array(name, value, allow_inf=True, allowed="finite")
     if arr.ndim == 0:
         arr = np.full(count, float(arr))
     elif arr.shape != (count,):
         raise ValueError(f"{name} must be a scalar or one value per {what} (shape ({count},)), "
                          f"got shape {arr.shape}")
     if np.isinf(arr).any():
-        raise ValueError(f"{name} must be finite, got an infinite value")
+        raise ValueError(f"{name} must be finite, got inf{_where(arr, np.isinf(arr))}")
     return arr
 
 
@@ -52,28 +64,28 @@ def non_negative(name: str, arr: np.ndarray) -> np.ndarray:
 
 
 def in_unit_interval(name: str, x: float) -> float:
-    x = real(name, x)
-    if not 0.0 <= x <= 1.0:
-        raise ValueError(f"{name} must lie in [0, 1], got {x!r}")
-    return x
+    return real(name, x, "in [0, 1]", lambda v: 0.0 <= v <= 1.0)
 
 
-def real(name: str, x: Any) -> float:
-    """``x`` as a finite float."""
+def at_least_zero(name: str, x: Any) -> float:
+    """``x`` as a finite float >= 0."""
+    return real(name, x, "finite and >= 0", lambda v: v >= 0.0)
+
+
+def real(name: str, x: Any, allowed: str = "finite",
+         ok: Callable[[float], bool] = lambda v: True) -> float:
+    """``x`` as a finite float for which ``ok`` holds; the error names the ``allowed`` range."""
     try:
         xf = float(x)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a real number, got {x!r}") from exc
-    if not math.isfinite(xf):
-        raise ValueError(f"{name} must be finite, got {xf!r}")
+        raise ValueError(f"{name} must be a real number, {allowed}; got {x!r}") from exc
+    if not (math.isfinite(xf) and ok(xf)):
+        raise ValueError(f"{name} must be {allowed}, got {xf!r}")
     return xf
 
 
 def positive(name: str, x: Any) -> float:
-    xf = real(name, x)
-    if xf <= 0.0:
-        raise ValueError(f"{name} must be > 0 and finite, got {xf!r}")
-    return xf
+    return real(name, x, "> 0 and finite", lambda v: v > 0.0)
 
 
 def vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> np.ndarray:

@@ -111,7 +111,8 @@ class DampedSprings(Force):
             raise ValueError(f"pairs must hold integer particle indices, got dtype {ij.dtype}")
         if (ij[:, 0] == ij[:, 1]).any():
             s = int(np.flatnonzero(ij[:, 0] == ij[:, 1])[0])
-            raise ValueError(f"pairs[{s}] links particle {ij[s, 0]} to itself")
+            raise ValueError(f"pairs[{s}] links particle {ij[s, 0]} to itself; a spring must "
+                             "join two different particles")
         self.pairs = np.ascontiguousarray(ij, dtype=np.int64)
         ns = self.pairs.shape[0]
         self.ks = ck.non_negative("ks", ck.per_item("ks", ks, ns, what="spring"))
@@ -212,9 +213,7 @@ class Vortex(Force):
                  axis: ArrayLike = (0.0, 0.0, 1.0), core: float = 0.05) -> None:
         self.center = ck.vector("center", center)
         self.magnitude = ck.real("magnitude", magnitude)
-        self.tightness = ck.real("tightness", tightness)
-        if self.tightness < 0:
-            raise ValueError(f"tightness must be >= 0, got {self.tightness!r}")
+        self.tightness = ck.at_least_zero("tightness", tightness)
         self.axis = ck.vector("axis", axis, dims=(3,))
         norm = float(np.linalg.norm(self.axis))
         if norm == 0.0:
@@ -257,8 +256,8 @@ class Tornado(Vortex):
 
     def bind(self, x: np.ndarray) -> None:
         if x.shape[1] != 3:
-            raise ValueError("Tornado needs a 3-D scene (its pull is along the axis, out of a "
-                             "2-D plane); use Vortex in 2-D")
+            raise ValueError("a Tornado must be in a 3-D scene (its pull is along the axis, out "
+                             "of a 2-D plane); use Vortex in 2-D")
         super().bind(x)
 
 

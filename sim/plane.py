@@ -32,9 +32,7 @@ class Plane:
             raise ValueError("normal must be a non-zero vector")
         self.normal = normal / norm
         self.restitution = ck.in_unit_interval("restitution", restitution)
-        self.friction = ck.real("friction", friction)
-        if self.friction < 0:
-            raise ValueError(f"friction must be >= 0, got {self.friction!r}")
+        self.friction = ck.at_least_zero("friction", friction)
         self.eps = ck.positive("eps", eps)
         self.rest_speed = ck.positive("rest_speed", rest_speed)
 
@@ -64,7 +62,7 @@ def box(lo: ArrayLike, hi: ArrayLike, **kwargs: float) -> list[Plane]:
     lo_ = ck.vector("lo", lo)
     hi_ = ck.vector("hi", hi)
     if lo_.shape != hi_.shape or not (lo_ < hi_).all():
-        raise ValueError(f"box needs lo < hi in every axis, got lo={lo_}, hi={hi_}")
+        raise ValueError(f"lo must be < hi in every axis, got lo={lo_}, hi={hi_}")
     planes = []
     for a in range(lo_.shape[0]):
         e = np.zeros_like(lo_)

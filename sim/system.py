@@ -81,14 +81,14 @@ class ParticleSystem:
 
     def __init__(self, x: ArrayLike, v: ArrayLike | None = None, m: ArrayLike = 1.0, *,
                  t: float = 0.0, max_abs: float = DEFAULT_MAX_ABS) -> None:
-        x_arr = ck.as_array("x", x, (None, None))
-        n, d = x_arr.shape
-        if d not in (2, 3):
+        x_arr = ck.as_array("x", x)
+        if x_arr.ndim != 2 or x_arr.shape[1] not in (2, 3):
             raise ValueError(f"x must have shape (n, 2) or (n, 3), got {x_arr.shape}")
+        n, d = x_arr.shape
         if n < 1:
             raise ValueError("x must hold at least one particle")
         v_arr = np.zeros_like(x_arr) if v is None else ck.as_array("v", v, (n, d))
-        m_arr = ck.as_array("m", m, allow_inf=True)
+        m_arr = ck.as_array("m", m, allow_inf=True, allowed="> 0 (inf pins a particle)")
         if m_arr.ndim == 0:
             m_arr = np.full(n, float(m_arr))
         if m_arr.shape != (n,):
@@ -123,10 +123,10 @@ class ParticleSystem:
             elif isinstance(item, Iterable):
                 flat.extend(item)
             else:
-                raise ValueError(f"add takes Force and Plane objects, got {item!r}")
+                raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
         for item in flat:
             if not isinstance(item, (Force, Plane)):
-                raise ValueError(f"add takes Force and Plane objects, got {item!r}")
+                raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
             item.bind(self.x)
         for item in flat:
             if isinstance(item, Plane):

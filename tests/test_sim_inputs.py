@@ -100,10 +100,11 @@ BAD_CONSTRUCTION: dict[str, tuple[Callable[[], object], str]] = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD_CONSTRUCTION))
-def test_bad_construction_raises_value_error_naming_parameter(case: str) -> None:
+def test_bad_construction_raises_value_error_naming_parameter_and_range(case: str) -> None:
     make, name = BAD_CONSTRUCTION[case]
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(ValueError, match=name) as err:
         make()
+    assert re.search(r"\bmust\b", str(err.value)), f"no allowed range in {err.value}"
 
 
 @pytest.mark.parametrize("dt", [0.0, -0.01, NAN, INF, -INF])
