@@ -232,6 +232,7 @@ class ParticleSystem:
         """dy/dt = ``[v1, f1/m1, ...]`` at state ``y`` (default: current) and time ``t``.
 
         Contact forces are those of a particle in contact; friction is the uncapped Coulomb force.
+        Raises ``DivergenceError`` where a force overflows float64 (never returns NaN or inf).
         """
         yy = self._y if y is None else ck.as_array("y", y, (self.state_dim,))
         tt = self.t if t is None else ck.real("t", t)
@@ -241,6 +242,12 @@ class ParticleSystem:
         Y = yy.reshape(shape)
         no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
         kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
+        if not np.isfinite(dy).all():
+            i = int(np.flatnonzero(~np.isfinite(dy))[0]) // (2 * self.dim)
+            raise DivergenceError(
+                f"the derivative at t={tt:.6g} s is not finite (particle {i}): a force "
+                "overflowed float64 at this state (a vortex with a steep falloff near its "
+                "axis, say)", t=tt, method="deriv", dt=0.0, bound="float64 overflow")
         return dy
 
     # -- integration -----------------------------------------------------------------------

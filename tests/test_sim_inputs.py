@@ -224,6 +224,34 @@ def test_vortex_axis_finite_for_small_core_or_steep_falloff(core: float, tightne
     np.testing.assert_array_equal(dy[:4], 0.0)
 
 
+@pytest.mark.parametrize("kind", ["vortex", "tornado"])
+def test_3d_vortex_axis_finite_for_a_core_whose_square_underflows(kind: str) -> None:
+    """core = 1e-200 is valid, but core^2 underflows to 0, and R_c = sqrt(0 + 0) gave a pull
+    of pull / 0: on the axis the swirl is 0 and the pull must stay pull / core."""
+    ps = sim.ParticleSystem([[0.0, 0.0, 1.0], [0.2, 0.0, 0.0]])
+    axis = (0.0, 0.0, 1.0)
+    if kind == "vortex":
+        ps.add(sim.Vortex((0.0, 0.0, 0.0), 1.0, 1.0, axis=axis, core=1e-200))
+    else:
+        ps.add(sim.Tornado((0.0, 0.0, 0.0), 1.0, pull=-1e-150, axis=axis, core=1e-200))
+    acc = ps.deriv().reshape(2, 2, 3)[0, 1]
+    want = [0.0, 0.0, 0.0 if kind == "vortex" else -1e50]
+    np.testing.assert_allclose(acc, want, rtol=1e-12, atol=0.0)
+
+
+def test_a_force_that_overflows_raises_instead_of_returning_nan() -> None:
+    """A valid but steep vortex (tightness 120) near its axis: magnitude / R_c^121 with
+    R_c ~ 1.4e-3 is beyond float64. deriv and run say so; the state stays the last finite."""
+    ps = sim.ParticleSystem([[1e-3, 0.0], [0.5, 0.0]])
+    ps.add(sim.Vortex((0.0, 0.0), 1.0, 120.0, core=1e-3))
+    with pytest.raises(sim.DivergenceError, match="not finite"):
+        ps.deriv()
+    y0 = ps.get_state()
+    with pytest.raises(sim.DivergenceError):
+        ps.run(0.01, 1e-3, "rk4")
+    np.testing.assert_array_equal(ps.get_state(), y0)
+
+
 # -- divergence -----------------------------------------------------------------------------
 
 def stiff_pair() -> sim.ParticleSystem:

@@ -290,7 +290,8 @@ def add_vortices(Y, vort, f):
         mag = vort[k, VX_MAG]
         tight = vort[k, VX_TIGHT]
         pull = vort[k, VX_PULL]
-        core2 = vort[k, VX_CORE] * vort[k, VX_CORE]
+        core = vort[k, VX_CORE]
+        core2 = core * core
         ax = vort[k, VX_AXIS]
         ay = vort[k, VX_AXIS + 1]
         az = vort[k, VX_AXIS + 2]
@@ -300,7 +301,7 @@ def add_vortices(Y, vort, f):
             if d == 2:
                 if rx == 0.0 and ry == 0.0:
                     continue  # on the axis: no swirl (and no 0 * inf)
-                rc = math.sqrt(rx * rx + ry * ry + core2)
+                rc = _core_distance(math.sqrt(rx * rx + ry * ry + core2), rx, ry, 0.0, core)
                 s = mag / rc ** (tight + 1.0)
                 f[i, 0] -= s * ry
                 f[i, 1] += s * rx
@@ -311,12 +312,21 @@ def add_vortices(Y, vort, f):
                 ry -= along * ay
                 rz -= along * az
                 r2 = rx * rx + ry * ry + rz * rz
-                rc = math.sqrt(r2 + core2)
+                rc = _core_distance(math.sqrt(r2 + core2), rx, ry, rz, core)
                 s = mag / rc ** (tight + 1.0) if r2 > 0.0 else 0.0
                 p = pull / rc
                 f[i, 0] += s * (ay * rz - az * ry) + p * ax
                 f[i, 1] += s * (az * rx - ax * rz) + p * ay
                 f[i, 2] += s * (ax * ry - ay * rx) + p * az
+
+
+@inline_kernel
+def _core_distance(rc, rx, ry, rz, core):
+    """R_c = sqrt(|r|^2 + core^2) as computed (``rc``), or, where the squares underflowed to 0
+    (core and |r| below about 1e-162), without squaring: the pull stays pull / core, finite."""
+    if rc > 0.0:
+        return rc
+    return math.hypot(math.hypot(math.hypot(rx, ry), rz), core)
 
 
 @kernel
