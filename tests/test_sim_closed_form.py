@@ -217,6 +217,9 @@ def test_resting_contact_neither_sinks_nor_jitters(method: str, d: int) -> None:
     ps = sim.ParticleSystem(x0, m=[1.0, 3.0]).add(sim.Gravity(down(d)),
                                                    floor(d, restitution=0.5, friction=0.3))
     y0 = ps.get_state()
+    # the contact force, not only the collision pass after each step, holds them: with gravity
+    # cancelled every stage sees zero acceleration
+    np.testing.assert_array_equal(ps.deriv(), 0.0)
     for _ in range(1000):
         ps.step(0.01, method)
     np.testing.assert_array_equal(ps.get_state(), y0)
