@@ -373,7 +373,11 @@ class ParticleSystem:
     def _diverged(self, method: str, dt: float) -> None:
         bound = ""
         hint = "Use a smaller dt or a more stable method (implicit_euler for stiff springs)."
-        if method in BOUND_TEXT:
+        if method == "implicit_euler":
+            hint = ("implicit_euler takes only springs and drag implicitly; magnetic, vortex, "
+                    "user-field and contact forces enter explicitly. Use a smaller dt, or check "
+                    "those forces for a steep or overflowing one.")
+        elif method in BOUND_TEXT:
             est = self.stable_dt(method)
             bound = BOUND_TEXT[method]
             if est == 0.0:

@@ -250,6 +250,10 @@ def test_a_force_that_overflows_raises_instead_of_returning_nan() -> None:
     with pytest.raises(sim.DivergenceError):
         ps.run(0.01, 1e-3, "rk4")
     np.testing.assert_array_equal(ps.get_state(), y0)
+    with pytest.raises(sim.DivergenceError, match="implicit_euler takes only springs") as err:
+        ps.run(0.01, 1e-3, "implicit_euler")  # its hint does not suggest implicit_euler again
+    assert "method='implicit_euler'" not in str(err.value).split("state. ")[-1]
+    np.testing.assert_array_equal(ps.get_state(), y0)
 
 
 # -- divergence -----------------------------------------------------------------------------
