@@ -242,7 +242,7 @@ class ParticleSystem:
         Y = yy.reshape(shape)
         no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
         kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
-        if not np.isfinite(dy).all():
+        if not math.isfinite(dy.sum()) and not np.isfinite(dy).all():  # sum first: cheaper
             i = int(np.flatnonzero(~np.isfinite(dy))[0]) // (2 * self.dim)
             raise DivergenceError(
                 f"the derivative at t={tt:.6g} s is not finite (particle {i}): a force "
