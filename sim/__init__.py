@@ -20,6 +20,7 @@ from .forces import (
 )
 from .plane import Plane, box
 from .system import ADAPTIVE_METHODS, METHODS, ParticleSystem
+from . import validate
 
 __version__ = "0.1.0"
 

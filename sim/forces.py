@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import _checks as ck
+from . import validate as ck
 from .kernels.layout import (
     F_CONTROL,
     F_DRAG,
@@ -78,7 +78,7 @@ class ViscousDrag(Force):
     """Linear drag f = -k v, k (kg/s) >= 0: a scalar or one value per particle."""
 
     def __init__(self, k: ArrayLike = 0.1) -> None:
-        self.k = ck.non_negative("k", ck.as_array("k", k))
+        self.k = ck.non_negative_array("k", ck.as_array("k", k))
 
     def bind(self, x: np.ndarray) -> None:
         ck.per_item("k", self.k, x.shape[0])
@@ -115,9 +115,9 @@ class DampedSprings(Force):
                              "join two different particles")
         self.pairs = np.ascontiguousarray(ij, dtype=np.int64)
         ns = self.pairs.shape[0]
-        self.ks = ck.non_negative("ks", ck.per_item("ks", ks, ns, what="spring"))
-        self.kd = ck.non_negative("kd", ck.per_item("kd", kd, ns, what="spring"))
-        self.rest = None if rest is None else ck.non_negative(
+        self.ks = ck.non_negative_array("ks", ck.per_item("ks", ks, ns, what="spring"))
+        self.kd = ck.non_negative_array("kd", ck.per_item("kd", kd, ns, what="spring"))
+        self.rest = None if rest is None else ck.non_negative_array(
             "rest", ck.per_item("rest", rest, ns, what="spring"))
 
     def bind(self, x: np.ndarray) -> None:
@@ -213,7 +213,7 @@ class Vortex(Force):
                  axis: ArrayLike = (0.0, 0.0, 1.0), core: float = 0.05) -> None:
         self.center = ck.vector("center", center)
         self.magnitude = ck.real("magnitude", magnitude)
-        self.tightness = ck.at_least_zero("tightness", tightness)
+        self.tightness = ck.non_negative("tightness", tightness)
         self.axis = ck.vector("axis", axis, dims=(3,))
         norm = float(np.linalg.norm(self.axis))
         if norm == 0.0:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import _checks as ck
+from . import validate as ck
 from .kernels.layout import PL_COLS, PL_EPS, PL_KF, PL_KR, PL_N, PL_P, PL_REST
 
 
@@ -32,7 +32,7 @@ class Plane:
             raise ValueError("normal must be a non-zero vector")
         self.normal = normal / norm
         self.restitution = ck.in_unit_interval("restitution", restitution)
-        self.friction = ck.at_least_zero("friction", friction)
+        self.friction = ck.non_negative("friction", friction)
         self.eps = ck.positive("eps", eps)
         self.rest_speed = ck.positive("rest_speed", rest_speed)
 

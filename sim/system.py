@@ -14,7 +14,7 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import _checks as ck
+from . import validate as ck
 from . import aligned
 from .errors import DivergenceError
 from .forces import Force

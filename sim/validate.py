@@ -1,0 +1,266 @@
+"""The validation vocabulary of ``sim`` and ``particle_env``: one way to take a value from a user.
+
+Every function takes the parameter's ``name`` and the value, returns it in the one type the code
+uses (a Python ``float`` or ``int``, or a fresh C-contiguous array that the caller owns), and
+otherwise raises ``ValueError`` with a message naming the parameter, the allowed range and what
+it got. Values are taken as real numbers only: ``bool``, strings, ``None`` and complex numbers
+are refused (NumPy would turn ``True`` into 1.0, ``"2"`` into 2.0 and drop an imaginary part
+with only a warning). Checks run where a value is taken (a constructor, ``add``, a setter,
+``reset``), never per step.
+
+- scalars: ``real``, ``positive``, ``non_negative``, ``in_range``, ``in_unit_interval``,
+  ``integer``, ``one_of``;
+- arrays: ``as_array`` (real, finite, a shape), ``per_item`` (a scalar or one per item),
+  ``non_negative_array``, ``index_array`` (integer indices in a range), ``vector`` and
+  ``unit_vector`` (a direction, normalised without overflow or underflow).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+#: the most steps one call may take (``run``'s ``duration / dt``, ``substeps``, ``max_steps``,
+#: a batch's ``nsteps``): step counts stay exact integers in float64 arithmetic below 2**53, and
+#: at a nanosecond per step 2**53 steps would take a hundred days
+MAX_STEPS = 2**53
+
+_REAL_KINDS = "iuf"  # NumPy dtype kinds taken as real numbers: signed, unsigned, float
+_KIND_NAMES = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes",
+               "M": "datetimes", "m": "timedeltas", "V": "raw bytes"}
+
+
+def _scalar(x: Any) -> float | None:
+    """``x`` as a float if it is a real number (not a bool), else None; inf for a Python int
+    too large for float64."""
+    if isinstance(x, (bool, np.bool_)):
+        return None
+    if isinstance(x, numbers.Real):
+        try:
+            return float(x)
+        except OverflowError:
+            return math.inf if x > 0 else -math.inf
+    if isinstance(x, np.ndarray) and x.ndim == 0 and x.dtype.kind in _REAL_KINDS:
+        return float(x)
+    return None
+
+
+def real(name: str, x: Any, allowed: str = "finite",
+         ok: Callable[[float], bool] = lambda v: True) -> float:
+    """``x`` as a finite float for which ``ok`` holds; the error names the ``allowed`` range."""
+    xf = _scalar(x)
+    if xf is None:
+        raise ValueError(f"{name} must be a real number, {allowed}; got {x!r}")
+    if not (math.isfinite(xf) and ok(xf)):
+        raise ValueError(f"{name} must be {allowed}, got {xf!r}")
+    return xf
+
+
+def positive(name: str, x: Any, unit: str = "") -> float:
+    """``x`` as a finite float > 0."""
+    return real(name, x, "finite and > 0" + _unit(unit), lambda v: v > 0.0)
+
+
+def non_negative(name: str, x: Any, unit: str = "") -> float:
+    """``x`` as a finite float >= 0."""
+    return real(name, x, "finite and >= 0" + _unit(unit), lambda v: v >= 0.0)
+
+
+def in_range(name: str, x: Any, lo: float, hi: float, unit: str = "") -> float:
+    """``x`` as a float in the closed interval [lo, hi]."""
+    return real(name, x, f"in [{lo:g}, {hi:g}]" + _unit(unit), lambda v: lo <= v <= hi)
+
+
+def in_unit_interval(name: str, x: Any) -> float:
+    """``x`` as a float in [0, 1]."""
+    return in_range(name, x, 0.0, 1.0)
+
+
+def _unit(unit: str) -> str:
+    return f" ({unit})" if unit else ""
+
+
+def integer(name: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
+    """``x`` as an int in [lo, hi] (either end may be open); floats, even 2.0, are refused."""
+    if lo is not None and hi is not None:
+        allowed = f"an integer in [{lo}, {_count(hi)}]"
+    elif lo is not None:
+        allowed = f"an integer >= {lo}"
+    elif hi is not None:
+        allowed = f"an integer <= {_count(hi)}"
+    else:
+        allowed = "an integer"
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, numbers.Integral):
+        raise ValueError(f"{name} must be {allowed}, got {x!r}")
+    xi = int(x)
+    if (lo is not None and xi < lo) or (hi is not None and xi > hi):
+        raise ValueError(f"{name} must be {allowed}, got {xi!r}")
+    return xi
+
+
+def _count(k: int) -> str:
+    return "2**53" if k == MAX_STEPS else str(k)
+
+
+def one_of(name: str, x: Any, choices: Iterable[Any]) -> Any:
+    """``x`` if it equals one of ``choices`` (compared by type and value: 2.0 is not 2)."""
+    options = tuple(choices)
+    for c in options:
+        if type(x) is type(c) and x == c:
+            return c
+    text = ", ".join(repr(c) for c in options)
+    raise ValueError(f"{name} must be one of {text}; got {x!r}")
+
+
+def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None,
+             *, allow_inf: bool = False, allowed: str | None = None) -> np.ndarray:
+    """``value`` as a fresh C-contiguous float64 array, checked for type, shape and finiteness.
+
+    ``shape`` entries of ``None`` match any length (the error shows them as ``want``'s names
+    when given as a string); ``allowed`` is the range a NaN error names (by default finite, or a
+    real number or inf). The result is always a copy: changing the caller's array later changes
+    nothing here.
+    """
+    arr = _real_array(name, value)
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(
+            s is None or s == a for s, a in zip(shape, arr.shape, strict=False))
+        if not ok:
+            want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+            raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if allowed is None:
+        allowed = "a real number or inf" if allow_inf else "finite"
+    nan = np.isnan(arr)
+    if nan.any():
+        raise ValueError(f"{name} must be {allowed}, got NaN{_where(arr, nan)}")
+    if not allow_inf:
+        inf = np.isinf(arr)
+        if inf.any():
+            raise ValueError(f"{name} must be finite, got inf{_where(arr, inf)}")
+    return arr
+
+
+def _real_array(name: str, value: ArrayLike) -> np.ndarray:
+    """A float64 copy of ``value``, refusing booleans, complex numbers, strings and objects that
+    are not real numbers (NumPy would convert most of them silently)."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from exc
+    kind = raw.dtype.kind
+    if kind == "O":
+        if not all(_scalar(e) is not None for e in raw.flat):
+            raise ValueError(f"{name} must be an array of real numbers, got {value!r}")
+    elif kind not in _REAL_KINDS:
+        what = _KIND_NAMES.get(kind, f"dtype {raw.dtype}")
+        raise ValueError(f"{name} must be an array of real numbers, got {what}: {value!r}")
+    try:
+        return np.array(raw, dtype=np.float64, order="C")  # a copy, even of a float64 array
+    except OverflowError as exc:  # a Python int beyond float64 in an object array
+        raise ValueError(f"{name} must be finite, got {value!r}") from exc
+
+
+def _where(arr: np.ndarray, bad: np.ndarray) -> str:
+    """`` at index i`` of the first bad entry of an array ('' for a scalar)."""
+    if arr.ndim == 0:
+        return ""
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    return f" at index {first[0] if len(first) == 1 else first}"
+
+
+def per_item(name: str, value: ArrayLike, count: int, *, what: str = "particle") -> np.ndarray:
+    """A finite scalar broadcast to ``(count,)``, or an array of exactly ``count`` finite
+    values (a copy)."""
+    arr = as_array(name, value, allow_inf=True, allowed="finite")
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    elif arr.shape != (count,):
+        raise ValueError(f"{name} must be a scalar or one value per {what} (shape ({count},)), "
+                         f"got shape {arr.shape}")
+    if np.isinf(arr).any():
+        raise ValueError(f"{name} must be finite, got inf{_where(arr, np.isinf(arr))}")
+    return arr
+
+
+def non_negative_array(name: str, arr: np.ndarray) -> np.ndarray:
+    """``arr`` unchanged if every entry is >= 0."""
+    if (arr < 0).any():
+        raise ValueError(f"{name} must be >= 0, got {np.min(arr)!r}")
+    return arr
+
+
+def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
+                count: int | None = None) -> np.ndarray:
+    """``value`` as a fresh C-contiguous int64 array of ``shape`` (``None``: any length) whose
+    entries index ``count`` items (in [0, count - 1]; any integer when ``count`` is None).
+
+    An empty list is taken whatever its dtype (``[]`` is float64 to NumPy).
+    """
+    raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    if raw.size == 0:
+        raw = np.zeros([0 if s is None else s for s in shape], dtype=np.int64)
+    if raw.ndim != len(shape) or any(s is not None and s != a
+                                     for s, a in zip(shape, raw.shape, strict=False)):
+        want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {raw.shape}")
+    if raw.dtype.kind not in "iu":
+        raise ValueError(f"{name} must hold integer indices, got dtype {raw.dtype}")
+    out = np.array(raw, dtype=np.int64, order="C")  # a copy the caller cannot change
+    if count is not None:
+        bad = (out < 0) | (out >= count)
+        if bad.any():
+            where = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(f"{name}[{where[0] if len(where) == 1 else where}] = "
+                             f"{int(out[where])} is out of range: indices must lie in "
+                             f"[0, {count - 1}]")
+    return out
+
+
+def vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> np.ndarray:
+    """A finite 1-D array of one of the lengths ``dims`` (a copy)."""
+    arr = as_array(name, value)
+    if arr.ndim != 1 or arr.shape[0] not in dims:
+        allowed = " or ".join(str(d) for d in dims)
+        raise ValueError(f"{name} must be a vector of length {allowed}, got shape {arr.shape}")
+    return arr
+
+
+def unit_vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> np.ndarray:
+    """``value`` normalised to length 1; any finite non-zero vector is taken, 1e-300 or 1e300
+    long alike (it is scaled by its largest entry first, so the norm neither under- nor
+    overflows)."""
+    arr = vector(name, value, dims)
+    big = float(np.max(np.abs(arr)))
+    if big == 0.0:
+        raise ValueError(f"{name} must be a non-zero vector, got {arr.tolist()}")
+    scaled = arr / big
+    return scaled / float(np.sqrt(scaled @ scaled))
+
+
+def reject_all(name: str, value: Any, allowed: str) -> None:
+    """Raise the vocabulary's error for a value that matches no accepted form."""
+    raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+__all__ = [
+    "MAX_STEPS",
+    "as_array",
+    "in_range",
+    "in_unit_interval",
+    "index_array",
+    "integer",
+    "non_negative",
+    "non_negative_array",
+    "one_of",
+    "per_item",
+    "positive",
+    "real",
+    "reject_all",
+    "unit_vector",
+    "vector",
+]
