@@ -5,8 +5,9 @@ exposes the solver interface (``state_dim``, ``get_state``/``set_state``, ``deri
 itself with a named integrator (``sim.METHODS``) in one compiled numba call per ``step``/``run``.
 """
 
+from . import validate
 from .energy import kinetic_energy, momentum, potential_energy, total_energy
-from .errors import DivergenceError
+from .errors import DivergenceError, ForceFieldError
 from .forces import (
     ControlForce,
     DampedSprings,
@@ -20,7 +21,6 @@ from .forces import (
 )
 from .plane import Plane, box
 from .system import ADAPTIVE_METHODS, METHODS, ParticleSystem
-from . import validate
 
 __version__ = "0.1.0"
 
@@ -32,6 +32,7 @@ __all__ = [
     "DivergenceError",
     "Force",
     "ForceField",
+    "ForceFieldError",
     "Gravity",
     "MagneticField",
     "ParticleSystem",
@@ -44,4 +45,5 @@ __all__ = [
     "momentum",
     "potential_energy",
     "total_energy",
+    "validate",
 ]

@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 from . import aligned
+from . import validate as ck
 from .kernels import batch as kbatch
 from .system import ADAPTIVE_METHODS, METHOD_CODES, METHODS, ParticleSystem, _check_dt
 
@@ -51,9 +52,12 @@ class BatchSystem:
 
     def __init__(self, template: ParticleSystem, num: int, *, threads: int | None = None,
                  parallel_threshold: int | None = None) -> None:
-        if not (isinstance(num, (int, np.integer)) and num >= 1):
-            raise ValueError(f"num must be an integer >= 1, got {num!r}")
-        num = int(num)
+        if not isinstance(template, ParticleSystem):
+            raise ValueError(f"template must be a sim.ParticleSystem, got {template!r}")
+        num = ck.integer("num", num, 1)
+        threads = None if threads is None else ck.integer("threads", threads, 1)
+        parallel_threshold = (None if parallel_threshold is None
+                              else ck.integer("parallel_threshold", parallel_threshold, 1))
         scene = template.packed()
         field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template.kernel_args
 
@@ -79,6 +83,7 @@ class BatchSystem:
         self.work = aligned.zeros((num, *work.shape))
         self.fxv = aligned.zeros((num, *fxv.shape))
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
+        self._field = template._field
         self._owner: ParticleSystem | None = None
         self._threads = int(threads) if threads is not None else None
         self.parallel_threshold = (PARALLEL_THRESHOLD if parallel_threshold is None
@@ -112,6 +117,7 @@ class BatchSystem:
         self.work = work[None]
         self.fxv = fxv[None]
         self._keep_alive = ps.packed().keep_alive
+        self._field = ps._field
         self._owner = ps
         self._threads = 1
         self.parallel_threshold = 2
@@ -145,25 +151,32 @@ class BatchSystem:
         return self.Y[:, :, 1]
 
     def reset_copy(self, b: int, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
-        """Set copy ``b``'s positions (m) and velocities (m/s), both ``(n, d)``, and time (s)."""
-        self.Y[b, :, 0] = x
-        self.Y[b, :, 1] = v
+        """Set copy ``b``'s positions (m) and velocities (m/s), both ``(n, d)`` and finite, and
+        time (s); nothing changes if one of them is refused."""
+        b = ck.integer("b", b, 0, self.num - 1)
+        shape = (self.n, self.dim)
+        x_arr = ck.as_array("x", x, shape)
+        v_arr = ck.as_array("v", v, shape)
+        t = ck.real("t", t)
+        self.Y[b, :, 0] = x_arr
+        self.Y[b, :, 1] = v_arr
         self.t[b] = t
         if self._owner is not None:
-            self._owner.t = float(t)
+            self._owner.t = t
 
     # -- stepping --------------------------------------------------------------------------
     def advance(self, dt: float, nsteps: int = 1, method: str = "rk4") -> np.ndarray:
-        """Advance every copy by ``nsteps`` steps of ``dt`` seconds with integrator ``method``.
+        """Advance every copy by ``nsteps`` steps (an integer in [0, 2**53]) of ``dt`` seconds
+        with integrator ``method``.
 
         Returns a ``(B,)`` bool array, True for copies that diverged; those are left at their
         last finite state and their time counts only the steps completed.
         """
-        code = METHOD_CODES.get(method)
+        code = METHOD_CODES.get(method) if isinstance(method, str) else None
         if code is None or method in ADAPTIVE_METHODS:
             raise ValueError(f"unknown or adaptive method {method!r}; batches take the "
                              f"fixed-step methods {FIXED_STEP_METHODS}")
-        self.advance_code(_check_dt(dt), int(nsteps), code)
+        self.advance_code(_check_dt(dt), ck.integer("nsteps", nsteps, 0, ck.MAX_STEPS), code)
         return self._status != 0
 
     def advance_code(self, dt: float, nsteps: int, code: int) -> int:
@@ -179,6 +192,11 @@ class BatchSystem:
             bad = kbatch.advance_batch(*head, *self._arrays)
         if owner is not None:
             owner.t = float(self.t[0])
+        if self._field is not None and self._field.raised[0]:
+            b = int(np.argmax(self._status != 0))
+            err = self._field.take_error(float(self.t[b]), self.Y[b, :, 0], self.Y[b, :, 1])
+            assert err is not None
+            raise err
         return bad
 
     @property

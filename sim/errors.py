@@ -15,3 +15,17 @@ class DivergenceError(FloatingPointError):
         self.method = method
         self.dt = dt
         self.bound = bound
+
+
+class ForceFieldError(RuntimeError):
+    """A user ``ForceField`` function raised an exception during a step.
+
+    The exception cannot cross the compiled callback, so the step is stopped (the system is left
+    at the last finite state) and this is raised instead, chained (``__cause__``) to the
+    function's own exception where calling it again at that state reproduces it. Attribute
+    ``t`` (s): the time of that state.
+    """
+
+    def __init__(self, message: str, *, t: float) -> None:
+        super().__init__(message)
+        self.t = t

@@ -11,9 +11,13 @@ import copy
 from collections.abc import Callable
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 from numpy.typing import ArrayLike
 
 from . import validate as ck
+from .errors import ForceFieldError
 from .kernels.layout import (
     F_CONTROL,
     F_DRAG,
@@ -34,6 +38,13 @@ from .kernels.layout import (
     VX_TIGHT,
 )
 from .scene import PackedScene
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    """``arr`` (a copy the force owns) made read-only, so that a force's parameters can only
+    change through a new force object, never behind the system's back."""
+    arr.flags.writeable = False
+    return arr
 
 
 class Force:
@@ -59,7 +70,7 @@ class Gravity(Force):
     """Uniform gravity, f = m g, with ``g`` the acceleration (m/s^2), a vector of length d."""
 
     def __init__(self, g: ArrayLike = (0.0, -9.81)) -> None:
-        self.g = ck.vector("g", g)
+        self.g = _frozen(ck.vector("g", g))
 
     def bind(self, x: np.ndarray) -> None:
         if self.g.shape[0] != x.shape[1]:
@@ -78,7 +89,7 @@ class ViscousDrag(Force):
     """Linear drag f = -k v, k (kg/s) >= 0: a scalar or one value per particle."""
 
     def __init__(self, k: ArrayLike = 0.1) -> None:
-        self.k = ck.non_negative_array("k", ck.as_array("k", k))
+        self.k = _frozen(ck.non_negative_array("k", ck.as_array("k", k)))
 
     def bind(self, x: np.ndarray) -> None:
         ck.per_item("k", self.k, x.shape[0])
@@ -102,23 +113,17 @@ class DampedSprings(Force):
 
     def __init__(self, pairs: ArrayLike, ks: ArrayLike = 100.0, kd: ArrayLike = 0.0,
                  rest: ArrayLike | None = None) -> None:
-        ij = np.asarray(pairs)
-        if ij.size == 0:
-            ij = ij.reshape(0, 2)
-        if ij.ndim != 2 or ij.shape[1] != 2:
-            raise ValueError(f"pairs must have shape (n_springs, 2), got {ij.shape}")
-        if not np.issubdtype(ij.dtype, np.integer):
-            raise ValueError(f"pairs must hold integer particle indices, got dtype {ij.dtype}")
+        ij = ck.index_array("pairs", pairs, (None, 2))  # a copy: the caller's array may change
         if (ij[:, 0] == ij[:, 1]).any():
             s = int(np.flatnonzero(ij[:, 0] == ij[:, 1])[0])
             raise ValueError(f"pairs[{s}] links particle {ij[s, 0]} to itself; a spring must "
                              "join two different particles")
-        self.pairs = np.ascontiguousarray(ij, dtype=np.int64)
-        ns = self.pairs.shape[0]
-        self.ks = ck.non_negative_array("ks", ck.per_item("ks", ks, ns, what="spring"))
-        self.kd = ck.non_negative_array("kd", ck.per_item("kd", kd, ns, what="spring"))
-        self.rest = None if rest is None else ck.non_negative_array(
-            "rest", ck.per_item("rest", rest, ns, what="spring"))
+        ns = ij.shape[0]
+        self.pairs = _frozen(ij)
+        self.ks = _frozen(ck.non_negative_array("ks", ck.per_item("ks", ks, ns, what="spring")))
+        self.kd = _frozen(ck.non_negative_array("kd", ck.per_item("kd", kd, ns, what="spring")))
+        self.rest = None if rest is None else _frozen(ck.non_negative_array(
+            "rest", ck.per_item("rest", rest, ns, what="spring")))
 
     def bind(self, x: np.ndarray) -> None:
         n = x.shape[0]
@@ -134,7 +139,7 @@ class DampedSprings(Force):
         if self.rest is not None:
             return self
         bound = copy.copy(self)
-        bound.rest = np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1)
+        bound.rest = _frozen(np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1))
         return bound
 
     def _rest(self) -> np.ndarray:
@@ -166,16 +171,17 @@ class MagneticField(Force):
     """
 
     def __init__(self, B: ArrayLike, q: ArrayLike = 1.0) -> None:
-        self.B = ck.as_array("B", B)
-        if self.B.ndim == 0:
-            self.B = np.array([0.0, 0.0, float(self.B)])
+        B_arr = ck.as_array("B", B)
+        if B_arr.ndim == 0:
+            B_arr = np.array([0.0, 0.0, float(B_arr)])
             self.planar = True
-        elif self.B.shape == (3,):
+        elif B_arr.shape == (3,):
             self.planar = False
         else:
             raise ValueError(f"B must be a scalar (2-D, out of plane) or a 3-vector, "
-                             f"got shape {self.B.shape}")
-        self.q = ck.as_array("q", q)
+                             f"got shape {B_arr.shape}")
+        self.B = _frozen(B_arr)
+        self.q = _frozen(ck.as_array("q", q))
 
     def bind(self, x: np.ndarray) -> None:
         d = x.shape[1]
@@ -211,14 +217,10 @@ class Vortex(Force):
 
     def __init__(self, center: ArrayLike, magnitude: float = 1.0, tightness: float = 1.0,
                  axis: ArrayLike = (0.0, 0.0, 1.0), core: float = 0.05) -> None:
-        self.center = ck.vector("center", center)
+        self.center = _frozen(ck.vector("center", center))
         self.magnitude = ck.real("magnitude", magnitude)
         self.tightness = ck.non_negative("tightness", tightness)
-        self.axis = ck.vector("axis", axis, dims=(3,))
-        norm = float(np.linalg.norm(self.axis))
-        if norm == 0.0:
-            raise ValueError("axis must be a non-zero vector")
-        self.axis = self.axis / norm
+        self.axis = _frozen(ck.unit_vector("axis", axis, dims=(3,)))
         self.core = ck.positive("core", core)
 
     def bind(self, x: np.ndarray) -> None:
@@ -270,7 +272,10 @@ class ForceField(Force):
     ``t`` is the time (s); ``x``, ``v`` and ``f`` are C-contiguous ``(n, d)`` float64 arrays.
     ``fn`` is a Python function in the numba subset (or an ``@numba.njit`` function); it is
     compiled once into a C callback whose address the kernels take, so the simulator's kernels are
-    not recompiled for it. It must not raise: an exception inside a callback cannot propagate.
+    not recompiled for it. An exception cannot cross a C callback, so the callback catches it,
+    sets every force to NaN (which stops the step at the last finite state) and raises a flag:
+    the run that called it then raises ``sim.ForceFieldError``, chained to the exception ``fn``
+    raises when called again at that state, where it does. A system takes one ``ForceField``.
     """
 
     def __init__(self, fn: FieldFunction) -> None:
@@ -282,11 +287,21 @@ class ForceField(Force):
         if not callable(fn):
             raise ValueError(f"fn must be a function fn(t, x, v, f), got {fn!r}")
         user = fn if isinstance(fn, CPUDispatcher) else njit(fn)
+        self.raised = np.zeros(1, dtype=np.int64)  # set to 1 by the callback when fn raised
+        flag_address = self.raised.ctypes.data
 
         def trampoline(t, xp, vp, fp, n, d):  # pragma: no cover - runs compiled
-            user(t, carray(xp, (n, d)), carray(vp, (n, d)), carray(fp, (n, d)))
+            f = carray(fp, (n, d))
+            try:
+                user(t, carray(xp, (n, d)), carray(vp, (n, d)), f)
+            except Exception:
+                _raise_flag(flag_address)
+                for i in range(n):
+                    for a in range(d):
+                        f[i, a] = np.nan
 
         self.fn = fn
+        self.user = user
         self.cfunc = cfunc(C_SIGNATURE)(trampoline)
         self.address = int(self.cfunc.address)
 
@@ -294,7 +309,50 @@ class ForceField(Force):
         if scene.field:
             raise ValueError("a system takes one ForceField; sum several fields in one function")
         scene.field = self.address
-        scene.keep_alive.append(self.cfunc)
+        scene.field_raised = self.raised
+        scene.keep_alive.append(self)
+
+    def take_error(self, t: float, x: np.ndarray, v: np.ndarray,
+                   dt: float = 0.0) -> ForceFieldError | None:
+        """If ``fn`` raised since the last call, clear the flag and return the error to raise.
+
+        It is chained to ``fn``'s own exception where calling ``fn`` again at the last finite
+        state (positions ``x``, velocities ``v`` ``(n, d)``) at time ``t`` or ``t + dt`` (s),
+        the ends of the step that failed, raises it.
+        """
+        if not self.raised[0]:
+            return None
+        self.raised[0] = 0
+        cause: BaseException | None = None
+        for when in (t, t + dt) if dt else (t,):
+            try:
+                self.user(when, np.ascontiguousarray(x), np.ascontiguousarray(v),
+                          np.zeros(x.shape))
+            except Exception as exc:  # any exception of the user's function
+                cause = exc
+                break
+        where = (f": {type(cause).__name__}: {cause}" if cause is not None else
+                 " at an intermediate stage (calling it again at the step's ends does not "
+                 "raise)")
+        err = ForceFieldError(
+            f"the ForceField function {getattr(self.fn, '__name__', self.fn)!r} raised an "
+            f"exception in the step from t={t:.6g} s{where}; the system is left at the last "
+            "finite state", t=t)
+        err.__cause__ = cause
+        return err
+
+
+@intrinsic
+def _raise_flag(typingctx, address):  # pragma: no cover - compiled
+    """Store the int64 1 at ``address`` (a ``ForceField``'s ``raised`` flag)."""
+    sig = types.void(address)
+
+    def codegen(context, builder, signature, args):
+        ptr = builder.inttoptr(args[0], ir.IntType(64).as_pointer())
+        builder.store(ir.Constant(ir.IntType(64), 1), ptr)
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 class ControlForce(Force):

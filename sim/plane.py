@@ -23,14 +23,12 @@ class Plane:
     def __init__(self, point: ArrayLike, normal: ArrayLike, restitution: float = 0.5,
                  friction: float = 0.0, eps: float = 1e-6, rest_speed: float = 1e-3) -> None:
         self.point = ck.vector("point", point)
-        normal = ck.vector("normal", normal)
-        if normal.shape != self.point.shape:
+        self.normal = ck.unit_vector("normal", normal)  # 1e-200 and 1e200 long alike
+        if self.normal.shape != self.point.shape:
             raise ValueError(f"normal must have the length of point ({self.point.shape[0]}), "
-                             f"got {normal.shape[0]}")
-        norm = float(np.linalg.norm(normal))
-        if norm == 0.0:
-            raise ValueError("normal must be a non-zero vector")
-        self.normal = normal / norm
+                             f"got {self.normal.shape[0]}")
+        self.point.flags.writeable = False
+        self.normal.flags.writeable = False
         self.restitution = ck.in_unit_interval("restitution", restitution)
         self.friction = ck.non_negative("friction", friction)
         self.eps = ck.positive("eps", eps)

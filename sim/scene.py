@@ -26,6 +26,7 @@ class PackedScene:
     vort: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, VX_COLS)))
     planes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, PL_COLS)))
     field: int = 0  # address of a user force field's C callback, 0 for none
+    field_raised: np.ndarray | None = None  # the field's flag, 1 after its function raised
     keep_alive: list[Any] = dataclasses.field(default_factory=list)
 
     @classmethod

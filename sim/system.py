@@ -14,10 +14,10 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import validate as ck
 from . import aligned
+from . import validate as ck
 from .errors import DivergenceError
-from .forces import Force
+from .forces import Force, ForceField
 from .kernels import adaptive as kadapt
 from .kernels import integrate as kint
 from .kernels.fused import stage_schedule
@@ -46,26 +46,71 @@ METHOD_CODES: dict[str, int] = {
     "rk45": M_RK45,
 }
 METHODS: tuple[str, ...] = tuple(METHOD_CODES)
+#: the least mass (kg) a particle may have: 1 / m must be finite (about 5.56e-309, subnormal)
+MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
 ADAPTIVE_METHODS: tuple[str, ...] = ("rk45",)  # ``run`` takes rtol/atol and varies the step
 
 DEFAULT_MAX_ABS = 1e12
 
+#: the most substeps ``substeps="auto"`` picks; a scene that needs more is too stiff for an
+#: explicit method at this dt (``implicit_euler`` takes any dt), and an explicit integer
+#: ``substeps`` may still ask for more on purpose
+MAX_AUTO_SUBSTEPS = 100_000
+
 
 def _method_code(method: str) -> int:
-    code = METHOD_CODES.get(method)
+    code = METHOD_CODES.get(method) if isinstance(method, str) else None
     if code is None:
         raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
     return code
 
 
+def _is_one(substeps: object) -> bool:
+    """``substeps`` is the integer 1 (the default), not ``True`` or ``1.0``."""
+    return substeps == 1 and isinstance(substeps, numbers.Integral) \
+        and not isinstance(substeps, (bool, np.bool_))
+
+
+def _check_method_args(method: str, code: int, substeps: int | str, rtol: float | None,
+                       atol: float | None, max_steps: int | None) -> None:
+    """Refuse the arguments ``method`` would ignore: tolerances and a step budget belong to the
+    adaptive methods, substeps to the fixed-step ones."""
+    if code == M_RK45:
+        if not _is_one(substeps):
+            raise ValueError(f"substeps applies to the fixed-step methods only; {method!r} "
+                             f"chooses its own steps (set rtol and atol), got substeps="
+                             f"{substeps!r}")
+        return
+    given = [name for name, value in (("rtol", rtol), ("atol", atol), ("max_steps", max_steps))
+             if value is not None]
+    if given:
+        verb = "applies" if len(given) == 1 else "apply"
+        raise ValueError(f"{', '.join(given)} {verb} to the adaptive methods "
+                         f"{ADAPTIVE_METHODS} only; {method!r} takes fixed steps of dt "
+                         "(use substeps, or method='rk45' for error control)")
+
+
 def _check_dt(dt: float) -> float:
     if type(dt) is not float:  # the common case stays a single type check
-        if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
+        if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, numbers.Real):
             raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
-        dt = float(dt)
+        try:
+            dt = float(dt)
+        except OverflowError:  # a Python int beyond float64
+            raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}") from None
     if not 0.0 < dt < math.inf:
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
     return dt
+
+
+def _step_count(duration: float, h: float) -> int:
+    """The number of whole steps of ``h`` (s) in ``duration`` (s), at most ``MAX_STEPS``."""
+    count = duration / h * (1.0 + 1e-12)
+    if not count <= ck.MAX_STEPS:  # also inf, from a duration of 1e300 or a dt of 1e-320
+        raise ValueError(f"duration / dt = {duration:g} s / {h:g} s = {count:.3g} steps, beyond "
+                         f"the limit of 2**53 steps in one run: use a larger dt or a shorter "
+                         "duration")
+    return int(count)
 
 
 class ParticleSystem:
@@ -93,8 +138,9 @@ class ParticleSystem:
             m_arr = np.full(n, float(m_arr))
         if m_arr.shape != (n,):
             raise ValueError(f"m must be a scalar or shape ({n},), got {m_arr.shape}")
-        if (m_arr <= 0).any():
-            raise ValueError(f"m must be > 0 (inf pins a particle), got {m_arr.min()!r}")
+        if not (m_arr >= MIN_MASS).all():
+            raise ValueError(f"m must be >= {MIN_MASS:.3g} kg, the least mass whose inverse is "
+                             f"finite in float64 (inf pins a particle), got {float(m_arr.min())!r}")
         self.n = n
         self.dim = d
         self.state_dim = 2 * n * d
@@ -108,6 +154,7 @@ class ParticleSystem:
         self._control = aligned.zeros((n, d))
         self._forces: list[Force] = []
         self._planes: list[Plane] = []
+        self._field: ForceField | None = None
         self._scene: PackedScene | None = None
         self._args: tuple = ()
         self._h_adaptive = 0.0  # rk45's next step, carried between calls
@@ -124,10 +171,17 @@ class ParticleSystem:
                 flat.extend(item)
             else:
                 raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
+        field = self._field
         for item in flat:
             if not isinstance(item, (Force, Plane)):
                 raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
+            if isinstance(item, ForceField):
+                if field is not None:
+                    raise ValueError("a system takes one ForceField, and this one has one "
+                                     "already; sum several fields in one function")
+                field = item
             item.bind(self.x)
+        self._field = field
         for item in flat:
             if isinstance(item, Plane):
                 self._planes.append(item)
@@ -211,12 +265,7 @@ class ParticleSystem:
 
     def set_control(self, u: ArrayLike) -> None:
         """Set the control force (N), shape ``(n, d)``; it acts only with a ``ControlForce``."""
-        u_arr = np.asarray(u, dtype=np.float64)
-        if u_arr.shape != self._control.shape:
-            raise ValueError(f"control must have shape {self._control.shape}, got {u_arr.shape}")
-        if not np.isfinite(u_arr).all():
-            raise ValueError("control must be finite, got NaN or inf")
-        self._control[...] = u_arr
+        self._control[...] = ck.as_array("control", u, self._control.shape)
 
     def get_state(self) -> np.ndarray:
         """A copy of the state ``[x1, v1, x2, v2, ...]``, length ``state_dim``."""
@@ -242,6 +291,8 @@ class ParticleSystem:
         Y = yy.reshape(shape)
         no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
         kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
+        if self._field is not None:
+            self._check_field(tt, Y)
         if not math.isfinite(dy.sum()) and not np.isfinite(dy).all():  # sum first: cheaper
             i = int(np.flatnonzero(~np.isfinite(dy))[0]) // (2 * self.dim)
             raise DivergenceError(
@@ -262,46 +313,53 @@ class ParticleSystem:
         return stable_dt_from(scene.pp, scene.sp_ij, scene.sp_par, self.dim, method)
 
     def step(self, dt: float, method: str = "rk4", *, substeps: int | str = 1,
-             rtol: float = 1e-6, atol: float = 1e-9, max_steps: int = 1_000_000) -> None:
+             rtol: float | None = None, atol: float | None = None,
+             max_steps: int | None = None) -> None:
         """Advance by ``dt`` seconds in place; collisions are applied after every (sub)step.
 
-        :param substeps: split the step into this many equal steps, or ``"auto"`` for the fewest
-            that keep an explicit method within ``0.9 * stable_dt(method)``.
-        :param rtol: relative tolerance of ``"rk45"`` (which takes as many steps as it needs).
-        :param atol: absolute tolerance of ``"rk45"``.
-        :param max_steps: most steps ``"rk45"`` may attempt in this call before it raises.
+        :param substeps: fixed-step methods only: split the step into this many equal steps (an
+            integer in [1, 2**53]), or ``"auto"`` for the fewest that keep an explicit method
+            within ``0.9 * stable_dt(method)`` (at most ``MAX_AUTO_SUBSTEPS``).
+        :param rtol: relative tolerance of ``"rk45"`` (which takes as many steps as it needs),
+            default 1e-6; adaptive methods only.
+        :param atol: absolute tolerance of ``"rk45"``, default 1e-9; adaptive methods only.
+        :param max_steps: most steps ``"rk45"`` may attempt in this call before it raises,
+            default 1,000,000; adaptive methods only.
+
+        A parameter the method does not use raises ``ValueError`` rather than being ignored.
         """
         dt = _check_dt(dt)
         code = _method_code(method)
+        _check_method_args(method, code, substeps, rtol, atol, max_steps)
         if code == M_RK45:
             self._advance_adaptive(self.t + dt, dt, rtol, atol, max_steps)
-        elif substeps == 1:
+        elif _is_one(substeps):
             self._advance(dt, 1, code, method)
         else:
             k = self._substeps(dt, method, substeps)
             self._advance(dt / k, k, code, method)
 
     def run(self, duration: float, dt: float, method: str = "rk4", *, substeps: int | str = 1,
-            rtol: float = 1e-6, atol: float = 1e-9, max_steps: int = 1_000_000) -> None:
+            rtol: float | None = None, atol: float | None = None,
+            max_steps: int | None = None) -> None:
         """Advance by ``duration`` seconds in steps of ``dt`` (the last one shortened so the run
         ends exactly at ``t + duration``), the whole loop in one compiled call.
 
         For ``"rk45"`` ``dt`` is the first and the largest step; ``last_run_stats`` then counts
         accepted and rejected steps and derivative evaluations. ``substeps``, ``rtol``,
-        ``atol`` and ``max_steps`` as in ``step``.
+        ``atol`` and ``max_steps`` as in ``step``; a run takes at most 2**53 steps.
         """
         dt = _check_dt(dt)
-        duration = ck.real("duration", duration)
-        if duration < 0:
-            raise ValueError(f"duration must be >= 0 (s), got {duration!r}")
+        duration = ck.non_negative("duration", duration, "s")
         code = _method_code(method)
+        _check_method_args(method, code, substeps, rtol, atol, max_steps)
         t_end = self.t + duration
         if code == M_RK45:
             self._advance_adaptive(t_end, dt, rtol, atol, max_steps)
             return
-        k = 1 if substeps == 1 else self._substeps(dt, method, substeps)
+        k = 1 if _is_one(substeps) else self._substeps(dt, method, substeps)
         h = dt / k
-        nsteps = int(duration / h * (1.0 + 1e-12))
+        nsteps = _step_count(duration, h)
         if nsteps:
             self._advance(h, nsteps, code, method)
         rest = t_end - self.t
@@ -310,17 +368,25 @@ class ParticleSystem:
         self.t = t_end
 
     def _substeps(self, dt: float, method: str, substeps: int | str) -> int:
-        if substeps == "auto":
+        if isinstance(substeps, str) and substeps == "auto":
             bound = self.stable_dt(method)
             if bound == 0.0:
                 raise ValueError(f"method {method!r} is unstable on this scene at any dt "
                                  f"({BOUND_TEXT[method]}); use rk4, verlet, symplectic_euler "
                                  "or implicit_euler")
-            return max(1, math.ceil(dt / (0.9 * bound)))
-        if isinstance(substeps, (int, np.integer)) and not isinstance(substeps, bool) \
-                and substeps >= 1:
-            return int(substeps)
-        raise ValueError(f"substeps must be an integer >= 1 or 'auto', got {substeps!r}")
+            need = dt / (0.9 * bound)
+            if need > MAX_AUTO_SUBSTEPS:
+                raise ValueError(
+                    f"substeps='auto' would take {math.ceil(need):,} substeps of {method!r} "
+                    f"(its stable step here is about {bound:.3g} s, dt is {dt:g} s), more than "
+                    f"the cap of {MAX_AUTO_SUBSTEPS:,}: the scene is too stiff for an explicit "
+                    "method at this dt. Use method='implicit_euler' (stable at any dt), or pass "
+                    "an integer substeps to ask for that many on purpose")
+            return max(1, math.ceil(need))
+        if isinstance(substeps, str):
+            raise ValueError(f"substeps must be an integer in [1, 2**53] or 'auto', "
+                             f"got {substeps!r}")
+        return ck.integer("substeps", substeps, 1, ck.MAX_STEPS)
 
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
@@ -334,16 +400,25 @@ class ParticleSystem:
             status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args,
                                         self.max_abs)
         self.t += done * dt
+        if self._field is not None:
+            self._check_field(self.t, self._Y, dt)
         if status:
             self._diverged(method, dt)
 
-    def _advance_adaptive(self, t_end: float, dt: float, rtol: float, atol: float,
-                          max_steps: int) -> None:
-        rtol = ck.positive("rtol", rtol)
-        atol = ck.positive("atol", atol)
-        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
-                or max_steps < 1:
-            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    def _check_field(self, t: float, Y: np.ndarray, dt: float = 0.0) -> None:
+        """Raise ``ForceFieldError`` if the user field's function raised during the last call
+        (in the step of ``dt`` seconds from the state ``Y`` at time ``t``)."""
+        assert self._field is not None
+        err = self._field.take_error(t, Y[:, 0], Y[:, 1], dt)
+        if err is not None:
+            raise err
+
+    def _advance_adaptive(self, t_end: float, dt: float, rtol: float | None,
+                          atol: float | None, max_steps: int | None) -> None:
+        rtol = 1e-6 if rtol is None else ck.positive("rtol", rtol)
+        atol = 1e-9 if atol is None else ck.positive("atol", atol)
+        max_steps = 1_000_000 if max_steps is None else ck.integer("max_steps", max_steps, 1,
+                                                                    ck.MAX_STEPS)
         self.packed()
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
@@ -351,9 +426,11 @@ class ParticleSystem:
                                                     *self._args, self.max_abs, stats,
                                                     int(max_steps))
         self.t = t
-        self._h_adaptive = h_next
+        self._h_adaptive = h_next if status == 0 else 0.0  # after a failure: start afresh
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
                                "nfev": int(stats[2])}
+        if self._field is not None:
+            self._check_field(t, self._Y, dt)
         if status == STEP_LIMIT:
             raise DivergenceError(
                 f"rk45 took its max_steps={max_steps} steps and reached only t={t:.6g} s of "

@@ -190,7 +190,7 @@ def per_item(name: str, value: ArrayLike, count: int, *, what: str = "particle")
 def non_negative_array(name: str, arr: np.ndarray) -> np.ndarray:
     """``arr`` unchanged if every entry is >= 0."""
     if (arr < 0).any():
-        raise ValueError(f"{name} must be >= 0, got {np.min(arr)!r}")
+        raise ValueError(f"{name} must be >= 0, got {float(np.min(arr))!r}")
     return arr
 
 
@@ -242,11 +242,6 @@ def unit_vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> 
     return scaled / float(np.sqrt(scaled @ scaled))
 
 
-def reject_all(name: str, value: Any, allowed: str) -> None:
-    """Raise the vocabulary's error for a value that matches no accepted form."""
-    raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
 __all__ = [
     "MAX_STEPS",
     "as_array",
@@ -260,7 +255,6 @@ __all__ = [
     "per_item",
     "positive",
     "real",
-    "reject_all",
     "unit_vector",
     "vector",
 ]
