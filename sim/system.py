@@ -46,8 +46,7 @@ METHOD_CODES: dict[str, int] = {
     "rk45": M_RK45,
 }
 METHODS: tuple[str, ...] = tuple(METHOD_CODES)
-#: the least mass (kg) a particle may have: 1 / m must be finite (about 5.56e-309, subnormal)
-MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
+MIN_MASS = ck.MIN_MASS  # the least mass (kg): 1 / m must be finite
 ADAPTIVE_METHODS: tuple[str, ...] = ("rk45",)  # ``run`` takes rtol/atol and varies the step
 
 DEFAULT_MAX_ABS = 1e12

@@ -9,7 +9,7 @@ with only a warning). Checks run where a value is taken (a constructor, ``add``,
 ``reset``), never per step.
 
 - scalars: ``real``, ``positive``, ``non_negative``, ``in_range``, ``in_unit_interval``,
-  ``integer``, ``one_of``;
+  ``mass``, ``integer``, ``one_of``;
 - arrays: ``as_array`` (real, finite, a shape), ``per_item`` (a scalar or one per item),
   ``non_negative_array``, ``index_array`` (integer indices in a range), ``vector`` and
   ``unit_vector`` (a direction, normalised without overflow or underflow).
@@ -29,6 +29,9 @@ from numpy.typing import ArrayLike
 #: a batch's ``nsteps``): step counts stay exact integers in float64 arithmetic below 2**53, and
 #: at a nanosecond per step 2**53 steps would take a hundred days
 MAX_STEPS = 2**53
+
+#: the least mass (kg) a particle may have: 1 / m must be finite (about 5.56e-309, subnormal)
+MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
 
 _REAL_KINDS = "iuf"  # NumPy dtype kinds taken as real numbers: signed, unsigned, float
 _KIND_NAMES = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes",
@@ -76,6 +79,12 @@ def in_range(name: str, x: Any, lo: float, hi: float, unit: str = "") -> float:
     return real(name, x, f"in [{lo:g}, {hi:g}]" + _unit(unit), lambda v: lo <= v <= hi)
 
 
+def mass(name: str, x: Any) -> float:
+    """``x`` as a finite mass (kg) of at least ``MIN_MASS``, so that 1 / m is finite."""
+    return real(name, x, f"finite and >= {MIN_MASS:.3g} (kg, the least mass whose inverse is "
+                "finite in float64)", lambda v: v >= MIN_MASS)
+
+
 def in_unit_interval(name: str, x: Any) -> float:
     """``x`` as a float in [0, 1]."""
     return in_range(name, x, 0.0, 1.0)
@@ -108,8 +117,13 @@ def _count(k: int) -> str:
 
 
 def one_of(name: str, x: Any, choices: Iterable[Any]) -> Any:
-    """``x`` if it equals one of ``choices`` (compared by type and value: 2.0 is not 2)."""
+    """The one of ``choices`` that ``x`` equals, compared by type and value: 2.0 and True are
+    not 2, but NumPy's integers and strings count as Python's."""
     options = tuple(choices)
+    if isinstance(x, str):
+        x = str(x)
+    elif isinstance(x, numbers.Integral) and not isinstance(x, (bool, np.bool_)):
+        x = int(x)
     for c in options:
         if type(x) is type(c) and x == c:
             return c
@@ -118,21 +132,21 @@ def one_of(name: str, x: Any, choices: Iterable[Any]) -> Any:
 
 
 def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None,
-             *, allow_inf: bool = False, allowed: str | None = None) -> np.ndarray:
+             *, allow_inf: bool = False, allowed: str | None = None,
+             note: str = "") -> np.ndarray:
     """``value`` as a fresh C-contiguous float64 array, checked for type, shape and finiteness.
 
-    ``shape`` entries of ``None`` match any length (the error shows them as ``want``'s names
-    when given as a string); ``allowed`` is the range a NaN error names (by default finite, or a
-    real number or inf). The result is always a copy: changing the caller's array later changes
-    nothing here.
+    ``shape`` entries of ``None`` match any length; ``allowed`` is the range a NaN error names
+    (by default finite, or a real number or inf); ``note`` follows the shape in a shape error.
+    The result is always a copy: changing the caller's array later changes nothing here.
     """
     arr = _real_array(name, value)
     if shape is not None:
         ok = arr.ndim == len(shape) and all(
             s is None or s == a for s, a in zip(shape, arr.shape, strict=False))
         if not ok:
-            want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
-            raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+            raise ValueError(f"{name} must have shape {_shape_text(shape)}{note}, got "
+                             f"{arr.shape}")
     if allowed is None:
         allowed = "a real number or inf" if allow_inf else "finite"
     nan = np.isnan(arr)
@@ -145,14 +159,24 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
     return arr
 
 
+def _shape_text(shape: tuple[int | None, ...]) -> str:
+    """``(n, 2)``-style text of a shape, ``None`` entries as "any"; ``(3,)`` for one entry."""
+    parts = ["any" if s is None else str(s) for s in shape]
+    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+
+
 def _real_array(name: str, value: ArrayLike) -> np.ndarray:
     """A float64 copy of ``value``, refusing booleans, complex numbers, strings and objects that
-    are not real numbers (NumPy would convert most of them silently)."""
+    are not real numbers (NumPy would convert most of them silently, and a bool in a list of
+    floats without a word)."""
     try:
         raw = np.asarray(value)
     except (TypeError, ValueError) as exc:  # ragged nested lists
         raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from exc
     kind = raw.dtype.kind
+    if kind in _REAL_KINDS and isinstance(value, (list, tuple)):
+        kind = "O"  # a Python sequence may hide bools among the numbers: look at each entry
+        raw = np.asarray(value, dtype=object)
     if kind == "O":
         if not all(_scalar(e) is not None for e in raw.flat):
             raise ValueError(f"{name} must be an array of real numbers, got {value!r}")
@@ -206,8 +230,7 @@ def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
         raw = np.zeros([0 if s is None else s for s in shape], dtype=np.int64)
     if raw.ndim != len(shape) or any(s is not None and s != a
                                      for s, a in zip(shape, raw.shape, strict=False)):
-        want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {raw.shape}")
+        raise ValueError(f"{name} must have shape {_shape_text(shape)}, got {raw.shape}")
     if raw.dtype.kind not in "iu":
         raise ValueError(f"{name} must hold integer indices, got dtype {raw.dtype}")
     out = np.array(raw, dtype=np.int64, order="C")  # a copy the caller cannot change
@@ -244,11 +267,13 @@ def unit_vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> 
 
 __all__ = [
     "MAX_STEPS",
+    "MIN_MASS",
     "as_array",
     "in_range",
     "in_unit_interval",
     "index_array",
     "integer",
+    "mass",
     "non_negative",
     "non_negative_array",
     "one_of",
