@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -19,6 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 import sim
+from sim import validate as ck
 from sim.batch import FIXED_STEP_METHODS, BatchSystem
 from sim.kernels.layout import PL_N, PL_P, PP_M, SP_KS
 from sim.system import METHOD_CODES
@@ -51,14 +53,25 @@ class Start:
     planes: np.ndarray | None = None
 
 
-def uniform_param(name: str, value: float | tuple[float, float]) -> tuple[float, float]:
-    """A constructor parameter given as a value or a ``(low, high)`` range to sample from."""
-    lo, hi = (value, value) if np.isscalar(value) else tuple(value)  # type: ignore[arg-type]
-    lo, hi = float(lo), float(hi)
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-        raise ValueError(f"{name} must be a finite number or a range (low, high) with low <= "
-                         f"high, got {value!r}")
-    return lo, hi
+#: a check of the vocabulary, ``check(name, value)``, returning the value as a float
+Check = Callable[[str, Any], float]
+
+
+def uniform_param(name: str, value: float | tuple[float, float],
+                  check: Check = ck.real) -> tuple[float, float]:
+    """A constructor parameter given as a value or a ``(low, high)`` range to sample from, each
+    end taken by ``check`` (a function of :mod:`sim.validate`, such as ``ck.positive``)."""
+    if isinstance(value, (tuple, list)) or (isinstance(value, np.ndarray) and value.ndim == 1):
+        if len(value) != 2:
+            raise ValueError(f"{name} must be a number or a range (low, high) of two numbers, "
+                             f"got {value!r}")
+        lo, hi = check(f"{name} (low)", value[0]), check(f"{name} (high)", value[1])
+        if lo > hi:
+            raise ValueError(f"{name} must be a range (low, high) with low <= high, got "
+                             f"{value!r}")
+        return lo, hi
+    x = check(name, value)
+    return x, x
 
 
 def draw(rng: np.random.Generator, rng_range: tuple[float, float]) -> float:
@@ -88,8 +101,13 @@ def stability_note(method: str, h: float, ks: float, m: float) -> str:
 
 
 class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Base class; subclasses build the scene in ``__init__``, call ``_setup`` and define
-    ``_sample``. See the concrete environments for the documentation of each task."""
+    """Base class; subclasses check their arguments and build the scene in ``__init__``, call
+    ``_setup``, list their reset options in ``option_checks`` and define ``_sample``. See the
+    concrete environments for the documentation of each task.
+
+    Input is taken with :mod:`sim.validate` where it enters (constructor, ``reset``); per step
+    only the action is checked: a single env takes exactly shape ``(A,)``, a vector env
+    ``(N, A)``, real and finite, never reshaped."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"],
                                           "render_fps": 20}
@@ -108,16 +126,12 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                vel_bound: float, w_dist: float, w_ctrl: float, bonus: float, radius: float,
                vmax: float, view: tuple[float, float, float, float],
                render_mode: str | None) -> None:
-        if integrator not in FIXED_STEP_METHODS:
-            raise ValueError(f"unknown integrator {integrator!r}; choose a fixed-step method of "
-                             f"{FIXED_STEP_METHODS}")
-        if not (isinstance(dt, (int, float)) and 0.0 < dt < math.inf):
-            raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
-        if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
-                             f"None, got {render_mode!r}")
+        # the task's own arguments are checked by its constructor; these are shared by all
+        integrator = ck.one_of("integrator", integrator, FIXED_STEP_METHODS)
+        dt = ck.positive("dt", dt, "s")
+        substeps = ck.integer("substeps", substeps, 1, ck.MAX_STEPS)
+        ck.positive("dt / substeps", dt / substeps, "s")
+        render_mode = ck.one_of("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         self.system = system
         self.integrator = integrator
         self.dt = float(dt)
@@ -166,18 +180,38 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._window: Window | None = None
 
     # -- the task --------------------------------------------------------------------------
-    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
-        """Draw an episode's start from ``rng`` (``self.np_random`` or a vector env's copy)."""
-        raise NotImplementedError
+    #: the reset options a task takes besides ``target``, in order: key -> the check of
+    #: :mod:`sim.validate` its value goes through, ``check(name, value) -> float``
+    option_checks: ClassVar[dict[str, Check]] = {}
 
-    def _target_option(self, options: dict[str, Any] | None, default: np.ndarray) -> np.ndarray:
-        if options is None or "target" not in options:
-            return default
-        target = np.asarray(options["target"], dtype=np.float64)
-        if target.shape != (self.system.dim,) or not np.isfinite(target).all():
-            raise ValueError(f"options['target'] must be a finite vector of length "
-                             f"{self.system.dim} (m), got {options['target']!r}")
-        return target
+    def check_options(self, options: dict[str, Any] | None) -> dict[str, Any]:
+        """``reset``'s ``options`` checked like the constructor's arguments, before ``reset``
+        changes anything: ``target`` a finite vector of length d (m), the other keys those of
+        ``option_checks``. Returns them as taken (floats, a fresh target array); ``{}`` for
+        None."""
+        if options is None:
+            return {}
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {options!r}")
+        keys = ("target", *self.option_checks)
+        unknown = [k for k in options if k not in keys]
+        if unknown:
+            task = type(self).__name__.removesuffix("Env")
+            raise ValueError(f"unknown reset options {sorted(unknown, key=repr)}; {task} takes "
+                             f"{', '.join(keys)}")
+        out: dict[str, Any] = {}
+        for key, value in options.items():
+            name = f"options[{key!r}]"
+            if key == "target":
+                out[key] = ck.as_array(name, value, (self.system.dim,))
+            else:
+                out[key] = self.option_checks[key](name, value)
+        return out
+
+    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+        """Draw an episode's start from ``rng`` (``self.np_random`` or a vector env's copy);
+        ``opts`` are reset options already taken by ``check_options``."""
+        raise NotImplementedError
 
     def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray,
                     randomised: np.ndarray) -> None:
@@ -206,17 +240,18 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         kern.observe_reward(Y, target, act, self._pos_idx, self._vel_idx, self._track,
                             self._obs_lo, self._obs_hi, self._par, obs, out)
 
-    def write_action(self, action: Any, ctrl: np.ndarray, clipped: np.ndarray) -> None:
-        """Check, clip and scale a batch of actions ``(B, A)`` into ``ctrl`` (N); a NaN or
-        infinite action raises ``ValueError`` and changes nothing."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != clipped.shape:
-            a = a.reshape(clipped.shape) if a.size == clipped.size else a
-            if a.shape != clipped.shape:
-                raise ValueError(f"action must have shape {clipped.shape[1:]} per env, got "
-                                 f"{np.shape(action)}")
-        if kern.write_control(a, self._act_rows, self._act_cols, self._act_scale, ctrl, clipped):
-            raise ValueError(f"action must be finite, got {action!r}; the environment state is "
+    def write_action(self, action: Any, ctrl: np.ndarray, clipped: np.ndarray,
+                     name: str = "actions") -> None:
+        """Check, clip and scale a batch of actions into ``ctrl`` (N). ``action`` must have
+        exactly the shape ``(B, A)`` of ``clipped`` (never reshaped) and hold real, finite
+        numbers; otherwise a ``ValueError`` naming ``name`` is raised and nothing changes."""
+        if not (type(action) is np.ndarray and action.shape == clipped.shape
+                and action.dtype in _FLOATS):
+            action = ck.as_array(name, action, clipped.shape,
+                                 note=f" (one action of shape {clipped.shape[1:]} per copy)")
+        if kern.write_control(action, self._act_rows, self._act_cols, self._act_scale, ctrl,
+                              clipped):
+            raise ValueError(f"{name} must be finite, got {action!r}; the environment state is "
                              "unchanged")
 
     def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
@@ -230,8 +265,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     # -- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
+        opts = self.check_options(options)  # first: a refused option changes nothing
         super().reset(seed=seed)
-        start = self._sample(self.np_random, options)
+        start = self._sample(self.np_random, opts)
         self.apply_start(self._batch, 0, start, self._target, self._randomised)
         self._act[:] = 0.0
         self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
@@ -246,8 +282,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
             if kern.write_control(action[None], *self._act_args):
                 raise ValueError(f"action must be finite, got {action!r}; the environment "
                                  "state is unchanged")
-        else:
-            self.write_action(action, self._batch.ctrl, self._act)
+        else:  # exactly (A,): a (1, A) or (A, 1) array is refused, not reshaped
+            a = ck.as_array("action", action, self._act_shape)
+            self.write_action(a[None], self._batch.ctrl, self._act, "action")
         diverged = self._batch.advance_code(self._h, self.substeps, self._code) > 0
         kern.observe_reward(*self._obs_args)
         reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 import sim
+from sim import validate as ck
 from sim.kernels.layout import PL_KF, PP_M, PP_MINV, SP_KD, SP_KS
 
-from ._base import ParticleEnv, Start, draw, uniform_param
+from ._base import Check, ParticleEnv, Start, draw, uniform_param
 from .vector import ParticleVectorEnv
 
 
@@ -64,11 +65,21 @@ class ChainReachEnv(ParticleEnv):
       (h = 12.5 ms: h * omega_max = 1.1 at the default stiffness, below the bound 2).
     - ``render_mode``: None, "rgb_array" or "human" (3-D is drawn from the side, x-z).
 
+    Allowed: n_particles an integer >= 2, dim the integer 2 or 3; mass, spacing, max_force,
+    target_radius, dt > 0; stiffness, damping, friction, ctrl_cost, success_bonus >= 0; all
+    finite real numbers (no bools or strings), ranges with low <= high; substeps an integer
+    >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
+
     ## Version History
     - v0: initial version.
     """
 
     frame_size = (512, 160)
+    option_checks: ClassVar[dict[str, Check]] = {
+        "mass": ck.mass,
+        "stiffness": lambda name, x: ck.non_negative(name, x, "N/m"),
+        "damping": lambda name, x: ck.non_negative(name, x, "kg/s"),
+        "friction": ck.non_negative}
 
     def __init__(self, *, n_particles: int = 8, spacing: float = 0.1, dim: int = 2,
                  mass: float | tuple[float, float] = 0.1,
@@ -79,23 +90,21 @@ class ChainReachEnv(ParticleEnv):
                  target_radius: float = 0.1, integrator: str = "symplectic_euler",
                  dt: float = 0.05, substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        if not (isinstance(n_particles, (int, np.integer)) and n_particles >= 2):
-            raise ValueError(f"n_particles must be an integer >= 2, got {n_particles!r}")
-        if dim not in (2, 3):
-            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-        if control not in ("head", "all"):
-            raise ValueError(f"control must be 'head' or 'all', got {control!r}")
-        if not spacing > 0:
-            raise ValueError(f"spacing must be > 0 (m), got {spacing!r}")
-        self.n_particles, self.dim, self.control, self.spacing = (int(n_particles), dim,
-                                                                  control, float(spacing))
-        self.ranges = {"mass": uniform_param("mass", mass),
-                       "stiffness": uniform_param("stiffness", stiffness),
-                       "damping": uniform_param("damping", damping),
-                       "friction": uniform_param("friction", friction)}
+        n_particles = ck.integer("n_particles", n_particles, 2)
+        spacing = ck.positive("spacing", spacing, "m")
+        dim = ck.one_of("dim", dim, (2, 3))
+        self.n_particles, self.dim, self.spacing = n_particles, dim, spacing
+        checks = self.option_checks
+        self.ranges = {"mass": uniform_param("mass", mass, checks["mass"]),
+                       "stiffness": uniform_param("stiffness", stiffness, checks["stiffness"]),
+                       "damping": uniform_param("damping", damping, checks["damping"]),
+                       "friction": uniform_param("friction", friction, checks["friction"])}
         self._randomise = any(lo != hi for lo, hi in self.ranges.values())
-        if self.ranges["mass"][0] <= 0 or min(r[0] for r in self.ranges.values()) < 0:
-            raise ValueError("mass must be > 0 and stiffness, damping, friction >= 0")
+        self.control = control = ck.one_of("control", control, ("head", "all"))
+        max_force = ck.positive("max_force", max_force, "N")
+        ctrl_cost = ck.non_negative("ctrl_cost", ctrl_cost)
+        success_bonus = ck.non_negative("success_bonus", success_bonus)
+        target_radius = ck.positive("target_radius", target_radius, "m")
         n, d = self.n_particles, dim
         self._offsets = (np.arange(n) * spacing)[:, None]
         x = np.zeros((n, d))
@@ -129,13 +138,7 @@ class ChainReachEnv(ParticleEnv):
             e[0], e[1] = math.cos(2.0 * math.pi * u), math.sin(2.0 * math.pi * u)
         return e
 
-    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
-        opts = options or {}
-        if opts:
-            unknown = set(opts) - {"target", *self.ranges}
-            if unknown:
-                raise ValueError(f"unknown reset options {sorted(unknown)}; ChainReach takes "
-                                 f"target, {', '.join(self.ranges)}")
+    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n, d = self.n_particles, self.dim
         r = rng.random(2 * d)  # one draw per reset: cheap autoresets in the vector env
         head = np.zeros(d)
@@ -143,15 +146,11 @@ class ChainReachEnv(ParticleEnv):
         x = head + self._offsets * self._direction(r[d - 1])
         target = x[-1] + (0.3 + 0.7 * r[d]) * self._direction(r[d + 1])
         target[-1] = 0.0
-        start = Start(x=x, v=np.zeros((n, d)), target=self._target_option(options, target))
+        start = Start(x=x, v=np.zeros((n, d)), target=opts.get("target", target))
         if not (opts or self._randomise):
             return start
-        vals = {}
-        for key, rr in self.ranges.items():
-            value = float(opts[key]) if key in opts else draw(rng, rr)
-            if not (np.isfinite(value) and value >= 0 and (key != "mass" or value > 0)):
-                raise ValueError(f"{key} must be finite and >= 0 (mass > 0), got {value!r}")
-            vals[key] = value
+        vals = {key: opts[key] if key in opts else draw(rng, rr)
+                for key, rr in self.ranges.items()}
         if vals["mass"] != self.ranges["mass"][0]:
             pp = self._scene0["pp"].copy()
             pp[PP_M], pp[PP_MINV] = vals["mass"], 1.0 / vals["mass"]

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 import sim
+from sim import validate as ck
 from sim.kernels.layout import PP_DRAG, PP_M, PP_MINV
 
-from ._base import ParticleEnv, Start, draw, uniform_param
+from ._base import Check, ParticleEnv, Start, draw, uniform_param
 from .vector import ParticleVectorEnv
 
 
@@ -61,11 +62,19 @@ class ParticleReachEnv(ParticleEnv):
       ``substeps`` 4 integrator steps per env step.
     - ``render_mode``: None, "rgb_array" or "human".
 
+    Allowed: mass > 0 (both ends of a range); drag, gravity (pointing down), friction,
+    ctrl_cost, success_bonus >= 0; restitution in [0, 1]; max_thrust, target_radius,
+    success_speed, dt > 0; all finite real numbers (no bools or strings); substeps an integer
+    >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
+
     ## Version History
     - v0: initial version.
     """
 
     particle_radius = 0.07
+    option_checks: ClassVar[dict[str, Check]] = {
+        "mass": ck.mass,
+        "drag": lambda name, x: ck.non_negative(name, x, "kg/s")}
 
     def __init__(self, *, mass: float | tuple[float, float] = 1.0,
                  drag: float | tuple[float, float] = 0.5, gravity: float = 9.81,
@@ -75,10 +84,16 @@ class ParticleReachEnv(ParticleEnv):
                  integrator: str = "rk4", dt: float = 0.05, substeps: int = 4,
                  render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        self.mass_range = uniform_param("mass", mass)
-        self.drag_range = uniform_param("drag", drag)
-        if self.mass_range[0] <= 0:
-            raise ValueError(f"mass must be > 0 (kg), got {mass!r}")
+        self.mass_range = uniform_param("mass", mass, self.option_checks["mass"])
+        self.drag_range = uniform_param("drag", drag, self.option_checks["drag"])
+        gravity = ck.non_negative("gravity", gravity, "m/s^2, pointing down")
+        restitution = ck.in_unit_interval("restitution", restitution)
+        friction = ck.non_negative("friction", friction)
+        max_thrust = ck.positive("max_thrust", max_thrust, "N")
+        ctrl_cost = ck.non_negative("ctrl_cost", ctrl_cost)
+        success_bonus = ck.non_negative("success_bonus", success_bonus)
+        target_radius = ck.positive("target_radius", target_radius, "m")
+        success_speed = ck.positive("success_speed", success_speed, "m/s")
         ps = sim.ParticleSystem(np.zeros((1, 2)), m=self.mass_range[0], max_abs=1e6)
         ps.add(sim.Gravity((0.0, -gravity)), sim.ViscousDrag(self.drag_range[0]),
                sim.ControlForce(), sim.Plane((0.0, 0.0), (0.0, 1.0), restitution, friction))
@@ -89,21 +104,15 @@ class ParticleReachEnv(ParticleEnv):
                     radius=target_radius, vmax=success_speed, view=(-1.6, 1.6, -0.2, 3.0),
                     render_mode=render_mode)
 
-    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
-        opts = dict(options or {})
-        unknown = set(opts) - {"target", "mass", "drag"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; "
-                             "ParticleReach takes target, mass, drag")
+    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         r = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         x = np.array([[2.0 * r[0] - 1.0, r[1]]])
         target = np.array([2.0 * r[2] - 1.0, 0.2 + 1.3 * r[3]])
-        m = float(opts.get("mass", draw(rng, self.mass_range)))
-        k = float(opts.get("drag", draw(rng, self.drag_range)))
-        start = Start(x=x, v=np.zeros((1, 2)), target=self._target_option(options, target))
+        m = draw(rng, self.mass_range)  # drawn even when given: the stream stays the same
+        k = draw(rng, self.drag_range)
+        m, k = opts.get("mass", m), opts.get("drag", k)
+        start = Start(x=x, v=np.zeros((1, 2)), target=opts.get("target", target))
         if (m, k) != (self.mass_range[0], self.drag_range[0]):
-            if not (m > 0 and k >= 0 and np.isfinite(m) and np.isfinite(k)):
-                raise ValueError(f"mass must be > 0 and drag >= 0, got {m!r}, {k!r}")
             pp = self._scene0["pp"].copy()
             pp[PP_M], pp[PP_MINV], pp[PP_DRAG] = m, 1.0 / m, k
             start.pp = pp

@@ -12,6 +12,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
@@ -43,19 +44,29 @@ class ParticleVectorEnv(VectorEnv):
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  threads: int | None = None, parallel_threshold: int | None = None,
                  **env_kwargs: Any) -> None:
-        mode = AutoresetMode(autoreset_mode)
-        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {mode}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        num_envs = ck.integer("num_envs", num_envs, 1)
+        max_episode_steps = (self.env_class.default_max_episode_steps if max_episode_steps is None
+                             else ck.integer("max_episode_steps", max_episode_steps, 1,
+                                             ck.MAX_STEPS))
+        render_mode = ck.one_of("render_mode", render_mode, (None, "rgb_array"))
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in modes:
+            raise ValueError(f"autoreset_mode must be one of {', '.join(map(str, modes))}; got "
+                             f"{autoreset_mode!r}")
+        threads = None if threads is None else ck.integer("threads", threads, 1)
+        parallel_threshold = (None if parallel_threshold is None
+                              else ck.integer("parallel_threshold", parallel_threshold, 1))
         self._init_kwargs = {"num_envs": num_envs, "max_episode_steps": max_episode_steps,
                              "render_mode": render_mode, "autoreset_mode": mode,
                              "threads": threads, "parallel_threshold": parallel_threshold,
                              **env_kwargs}
         self.proto = self.env_class(**env_kwargs)
-        self.num_envs = int(num_envs)
-        self.max_episode_steps = (self.env_class.default_max_episode_steps
-                                  if max_episode_steps is None else int(max_episode_steps))
+        self.num_envs = num_envs
+        self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.autoreset_mode = mode
@@ -74,7 +85,7 @@ class ParticleVectorEnv(VectorEnv):
         self._randomised = np.zeros(N, dtype=bool)
         self._prev_done = np.zeros(N, dtype=bool)
         self._rngs: list[np.random.Generator] | None = None
-        self._options: dict[str, Any] | None = None
+        self._options: dict[str, Any] = {}  # reset's options as check_options took them
         self._true = np.ones(N, dtype=bool)
 
     @property
@@ -96,6 +107,7 @@ class ParticleVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every copy; copy i's stream is seeded ``seed + i`` (or ``seed[i]``)."""
+        opts = self.proto.check_options(options)  # first: a refused option changes nothing
         super().reset(seed=seed if isinstance(seed, int) else None)
         N = self.num_envs
         if seed is None:
@@ -112,7 +124,7 @@ class ParticleVectorEnv(VectorEnv):
             for i, s in enumerate(seeds):
                 if s is not None:
                     self._rngs[i] = seeding.np_random(s)[0]
-        self._options = options
+        self._options = opts
         for b in range(N):
             self._reset_copy(b)
         self._prev_done[:] = False

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 import sim
+from sim import validate as ck
 from sim.kernels.layout import PP_QB, VX_MAG
 
-from ._base import ParticleEnv, Start, draw, uniform_param
+from ._base import Check, ParticleEnv, Start, draw, uniform_param
 from .vector import ParticleVectorEnv
 
 
@@ -61,11 +62,19 @@ class VortexNavEnv(ParticleEnv):
     - ``render_mode``: None, "rgb_array" or "human"; frames shade the swirl strength and mark
       the field (dots: out of the page, crosses: into it).
 
+    Allowed: field, vortex_strength, charge any finite real (charge * field finite); mass,
+    core, max_thrust, target_radius, dt > 0; drag, ctrl_cost, success_bonus >= 0; all finite
+    real numbers (no bools or strings), ranges with low <= high; substeps an integer >= 1.
+    Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
+
     ## Version History
     - v0: initial version.
     """
 
     particle_radius = 0.07
+    option_checks: ClassVar[dict[str, Check]] = {
+        "field": lambda name, x: ck.real(name, x, "finite (T)"),
+        "vortex_strength": lambda name, x: ck.real(name, x, "finite (N m)")}
 
     def __init__(self, *, field: float | tuple[float, float] = -2.0,
                  vortex_strength: float | tuple[float, float] = 1.0, charge: float = 1.0,
@@ -74,11 +83,21 @@ class VortexNavEnv(ParticleEnv):
                  target_radius: float = 0.15, integrator: str = "rk4", dt: float = 0.05,
                  substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        self.field_range = uniform_param("field", field)
-        self.vortex_range = uniform_param("vortex_strength", vortex_strength)
-        self.charge = float(charge)
+        self.field_range = uniform_param("field", field, self.option_checks["field"])
+        self.vortex_range = uniform_param("vortex_strength", vortex_strength,
+                                          self.option_checks["vortex_strength"])
+        self.charge = ck.real("charge", charge, "finite (C)")
+        for B in self.field_range:
+            self._check_force("field", B)
+        mass = ck.mass("mass", mass)
+        drag = ck.non_negative("drag", drag, "kg/s")
+        core = ck.positive("core", core, "m")
+        max_thrust = ck.positive("max_thrust", max_thrust, "N")
+        ctrl_cost = ck.non_negative("ctrl_cost", ctrl_cost)
+        success_bonus = ck.non_negative("success_bonus", success_bonus)
+        target_radius = ck.positive("target_radius", target_radius, "m")
         ps = sim.ParticleSystem(np.array([[1.0, 0.0]]), m=mass, max_abs=1e6)
-        ps.add(sim.ViscousDrag(drag), sim.MagneticField(self.field_range[0], charge),
+        ps.add(sim.ViscousDrag(drag), sim.MagneticField(self.field_range[0], self.charge),
                sim.Vortex((0.0, 0.0), self.vortex_range[0], 1.0, core=core), sim.ControlForce())
         self._setup(ps, integrator=integrator, dt=dt, substeps=substeps,
                     act_rows=np.zeros(2), act_cols=np.arange(2),
@@ -87,22 +106,28 @@ class VortexNavEnv(ParticleEnv):
                     bonus=success_bonus, radius=target_radius, vmax=1e6,
                     view=(-2.0, 2.0, -2.0, 2.0), render_mode=render_mode)
 
-    def _sample(self, rng: np.random.Generator, options: dict[str, Any] | None) -> Start:
-        opts = dict(options or {})
-        unknown = set(opts) - {"target", "field", "vortex_strength"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; VortexNav takes "
-                             "target, field, vortex_strength")
+    def _check_force(self, name: str, B: float) -> None:
+        """The Lorentz factor charge * B must be finite (else a particle at rest gets 0 * inf)."""
+        if not math.isfinite(self.charge * B):
+            raise ValueError(f"{name} times charge must be finite (T C), got {B!r} * "
+                             f"{self.charge!r}")
+
+    def check_options(self, options: dict[str, Any] | None) -> dict[str, Any]:
+        opts = super().check_options(options)
+        if "field" in opts:
+            self._check_force("options['field']", opts["field"])
+        return opts
+
+    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         u = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         r0, a0 = 0.6 + 0.8 * u[0], 2.0 * math.pi * u[1]
         r1, a1 = 0.85 + 0.3 * u[2], a0 + math.pi * (0.5 + u[3])
         x = np.array([[r0 * math.cos(a0), r0 * math.sin(a0)]])
         target = np.array([r1 * math.cos(a1), r1 * math.sin(a1)])
-        B = float(opts.get("field", draw(rng, self.field_range)))
-        mag = float(opts.get("vortex_strength", draw(rng, self.vortex_range)))
-        if not (np.isfinite(B) and np.isfinite(mag)):
-            raise ValueError(f"field and vortex_strength must be finite, got {B!r}, {mag!r}")
-        start = Start(x=x, v=np.zeros((1, 2)), target=self._target_option(options, target))
+        B = draw(rng, self.field_range)  # drawn even when given: the stream stays the same
+        mag = draw(rng, self.vortex_range)
+        B, mag = opts.get("field", B), opts.get("vortex_strength", mag)
+        start = Start(x=x, v=np.zeros((1, 2)), target=opts.get("target", target))
         if B != self.field_range[0]:
             pp = self._scene0["pp"].copy()
             pp[PP_QB + 2] = self.charge * B
