@@ -9,9 +9,17 @@ reward do not depend on the batch it sits in: a vector env agrees bitwise with s
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit
+
+from sim.kernels._cache import guard_caches
+
+# before the kernels below are decorated: drop them from the cache folder numba uses (in-tree,
+# NUMBA_CACHE_DIR or, for a read-only install, the user-wide one) if compiled from another source;
+# they call no kernel of another file, so this file is all they depend on
+KERNEL_CACHE = guard_caches(Path(__file__).resolve().parent, [Path(__file__).resolve()])
 
 # columns of the ``out`` array of ``observe_reward``
 OUT_REWARD = 0  # total reward

@@ -16,20 +16,20 @@ def test_cache_dropped_only_when_a_source_changes(tmp_path: Path) -> None:
     cache.mkdir()
     entry = cache / "b.advance-10.py311.1.nbc"
     entry.write_bytes(b"stale")
-    assert drop_stale_caches(tmp_path, [a, b])  # no stamp yet: drop
+    assert drop_stale_caches(cache, [a, b])  # no stamp yet: drop
     assert not entry.exists() and (cache / STAMP).exists()
     entry.write_bytes(b"fresh")
-    assert not drop_stale_caches(tmp_path, [a, b])  # unchanged sources: keep
+    assert not drop_stale_caches(cache, [a, b])  # unchanged sources: keep
     assert entry.exists()
     a.write_text("x = 3\n")  # another file than the cached kernel's own
-    assert drop_stale_caches(tmp_path, [a, b])
+    assert drop_stale_caches(cache, [a, b])
     assert not entry.exists()
 
 
 def test_package_stamp_matches_current_sources() -> None:
     import sim.kernels
-    from sim.kernels._cache import KERNEL_DIR, KERNEL_SOURCES, source_digest
+    from sim.kernels._cache import KERNEL_SOURCES, source_digest
 
-    assert sim.kernels is not None
-    stamp = KERNEL_DIR / "__pycache__" / STAMP
+    # wherever numba caches (in-tree here, unless NUMBA_CACHE_DIR is set)
+    stamp = sim.kernels.KERNEL_CACHE / STAMP
     assert stamp.read_text() == source_digest(KERNEL_SOURCES)
