@@ -54,7 +54,7 @@ def test_unwritable_package_caches_per_user(tmp_path: Path, no_user_cache_dir: P
     # a file where __pycache__ would go: no folder can be made there, even by root
     (pkg / "__pycache__").write_text("")
     cache = numba_cache_dir(pkg)
-    assert cache is not None and cache.parent == no_user_cache_dir / "numba"
+    assert cache.parent == no_user_cache_dir / "numba"
     assert cache.name.startswith("pkg_")
 
 
@@ -62,8 +62,7 @@ def test_numba_cache_dir_is_honoured(tmp_path: Path, no_user_cache_dir: Path,
                                      monkeypatch: pytest.MonkeyPatch) -> None:
     pkg, _ = _package(tmp_path)
     monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "mine"))
-    cache = numba_cache_dir(pkg)
-    assert cache is not None and cache.parent == tmp_path / "mine"
+    assert numba_cache_dir(pkg).parent == tmp_path / "mine"
 
 
 def test_stale_kernels_dropped_from_the_user_folder(tmp_path: Path,
@@ -71,7 +70,7 @@ def test_stale_kernels_dropped_from_the_user_folder(tmp_path: Path,
     pkg, sources = _package(tmp_path)
     (pkg / "__pycache__").write_text("")
     cache = guard_caches(pkg, sources)
-    assert cache is not None and cache.parent == no_user_cache_dir / "numba"
+    assert cache.parent == no_user_cache_dir / "numba"
     assert (cache / STAMP).exists()
     ours = cache / "kern.step-10.py311.1.nbc"
     other = cache / "other.step-10.py311.nbi"  # not one of the sources: not ours to delete

@@ -64,28 +64,28 @@ def _cache_probe():  # pragma: no cover - never called, only decorated
     pass
 
 
-def numba_cache_dir(package_dir: Path) -> Path | None:
-    """The folder numba caches the ``cache=True`` kernels of the modules in ``package_dir`` in,
-    or None if it finds none it can write.
+def numba_cache_dir(package_dir: Path) -> Path:
+    """The folder numba caches the ``cache=True`` kernels of the modules in ``package_dir`` in.
 
     Asks numba itself (a never-compiled probe function placed in ``package_dir/__init__.py``
     and decorated like a kernel), so the answer follows numba's own choice of locator: the
     ``NUMBA_CACHE_DIR``, in-tree and user-wide folders, in numba's order, for the installed
-    numba. Decorating writes nothing but the (empty) folder itself.
+    numba. Decorating writes nothing but the (empty) folder itself. Should numba refuse (no
+    folder it can write: it will say so when it decorates a real kernel), the in-tree folder.
     """
-    code = _cache_probe.__code__.replace(co_filename=str(Path(package_dir) / "__init__.py"))
+    package_dir = Path(package_dir)
+    code = _cache_probe.__code__.replace(co_filename=str(package_dir / "__init__.py"))
     try:
         probe = njit(cache=True)(types.FunctionType(code, {"__name__": "_cache_probe"}))
         return Path(probe.stats.cache_path)
-    except Exception:  # no locator fits: numba will say so when it decorates a real kernel
-        return None
+    except Exception:
+        return package_dir / "__pycache__"
 
 
-def guard_caches(package_dir: Path, sources: Iterable[Path]) -> Path | None:
+def guard_caches(package_dir: Path, sources: Iterable[Path]) -> Path:
     """Drop stale cached kernels of ``package_dir`` in the folder numba uses for it; that folder."""
     cache = numba_cache_dir(package_dir)
-    if cache is not None:
-        drop_stale_caches(cache, sources)
+    drop_stale_caches(cache, sources)
     return cache
 
 
