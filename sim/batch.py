@@ -17,11 +17,21 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import aligned
 from . import validate as ck
 from .kernels import batch as kbatch
-from .system import ADAPTIVE_METHODS, METHOD_CODES, METHODS, ParticleSystem, _check_dt
+from .system import (
+    ADAPTIVE_METHODS,
+    METHOD_CODES,
+    METHODS,
+    ParticleSystem,
+    _check_dt,
+    _masses,
+    _particle_rows,
+    _write_masses,
+)
 
 #: batch size from which ``BatchSystem.advance`` uses the thread pool. Measured on this 2-core
 #: machine under load (8-particle chain, 4 substeps, ~1.8 us per copy): called back to back the
@@ -163,6 +173,26 @@ class BatchSystem:
         self.t[b] = t
         if self._owner is not None:
             self._owner.t = t
+
+    def set_mass(self, b: int, indices: ArrayLike, m: ArrayLike) -> None:
+        """``ParticleSystem.set_mass`` for copy ``b``: masses (kg) of particles ``indices``,
+        ``inf`` pins them; the other copies keep theirs."""
+        b = ck.integer("b", b, 0, self.num - 1)
+        idx, m_arr = _masses(indices, m, self.n)
+        _write_masses(self.pp[b], idx, m_arr)
+        if self._owner is not None:
+            self._owner._m[idx] = m_arr
+
+    def set_particles(self, b: int, indices: ArrayLike, x: ArrayLike | None = None,
+                      v: ArrayLike | None = None) -> None:
+        """``ParticleSystem.set_particles`` for copy ``b``: positions ``x`` (m) and/or
+        velocities ``v`` (m/s), ``(k, d)``, of particles ``indices``."""
+        b = ck.integer("b", b, 0, self.num - 1)
+        idx, x_arr, v_arr = _particle_rows(indices, x, v, self.n, self.dim)
+        if x_arr is not None:
+            self.Y[b, idx, 0] = x_arr
+        if v_arr is not None:
+            self.Y[b, idx, 1] = v_arr
 
     # -- stepping --------------------------------------------------------------------------
     def advance(self, dt: float, nsteps: int = 1, method: str = "rk4") -> np.ndarray:

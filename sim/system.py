@@ -29,6 +29,8 @@ from .kernels.layout import (
     M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    PP_M,
+    PP_MINV,
     STEP_LIMIT,
     STEP_UNDERFLOW,
 )
@@ -62,6 +64,37 @@ def _method_code(method: str) -> int:
     if code is None:
         raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
     return code
+
+
+def _masses(indices: ArrayLike, m: ArrayLike, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``set_mass``'s arguments checked: particle indices ``(k,)`` and masses ``(k,)`` (kg)."""
+    idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n)
+    m_arr = ck.as_array("m", m, allow_inf=True, allowed=f">= {ck.MIN_MASS:.3g} kg or inf")
+    m_arr = np.broadcast_to(m_arr, idx.shape) if m_arr.ndim == 0 else m_arr
+    if m_arr.shape != idx.shape:
+        raise ValueError(f"m must be a scalar or one mass per index (shape {idx.shape}), got "
+                         f"shape {m_arr.shape}")
+    if not (m_arr >= ck.MIN_MASS).all():
+        raise ValueError(f"m must be >= {ck.MIN_MASS:.3g} kg (1/m finite) or inf (pinned), got "
+                         f"{float(m_arr.min())!r}")
+    return idx, m_arr
+
+
+def _write_masses(pp: np.ndarray, idx: np.ndarray, m: np.ndarray) -> None:
+    """Write masses ``m`` (kg) of particles ``idx`` into packed per-particle parameters ``pp``."""
+    pp[PP_M, idx] = m
+    pinned = np.isinf(m)
+    pp[PP_MINV, idx] = np.where(pinned, 0.0, 1.0 / np.where(pinned, 1.0, m))
+
+
+def _particle_rows(indices: ArrayLike, x: ArrayLike | None, v: ArrayLike | None, n: int,
+                   d: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``set_particles``' arguments checked: indices ``(k,)``, positions, velocities ``(k, d)``."""
+    idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n)
+    k = idx.shape[0]
+    x_arr = None if x is None else ck.as_array("x", x, (k, d))
+    v_arr = None if v is None else ck.as_array("v", v, (k, d))
+    return idx, x_arr, v_arr
 
 
 def _is_one(substeps: object) -> bool:
@@ -254,6 +287,29 @@ class ParticleSystem:
     def m(self) -> np.ndarray:
         """Masses (kg), ``(n,)``, ``inf`` for pinned particles (a copy)."""
         return self._m.copy()
+
+    def set_mass(self, indices: ArrayLike, m: ArrayLike) -> None:
+        """Change the masses (kg) of particles ``indices`` between steps, without a rebuild.
+
+        ``m`` is a scalar or one value per index, >= ``sim.validate.MIN_MASS`` or ``inf``:
+        setting ``inf`` pins a particle (an anchor: no force moves it, planes ignore it, it
+        keeps its velocity, so ``set_particles`` can move it at a set speed), a finite mass
+        releases it. This is how a gripper holds a particle: pin it and move it.
+        """
+        idx, m_arr = _masses(indices, m, self.n)
+        self._m[idx] = m_arr
+        if self._scene is not None:
+            _write_masses(self._scene.pp, idx, m_arr)
+
+    def set_particles(self, indices: ArrayLike, x: ArrayLike | None = None,
+                      v: ArrayLike | None = None) -> None:
+        """Set the positions ``x`` (m) and/or velocities ``v`` (m/s) of particles ``indices``,
+        each ``(k, d)`` for k indices, between steps (the rest of the state is unchanged)."""
+        idx, x_arr, v_arr = _particle_rows(indices, x, v, self.n, self.dim)
+        if x_arr is not None:
+            self._Y[idx, 0] = x_arr
+        if v_arr is not None:
+            self._Y[idx, 1] = v_arr
 
     @property
     def control(self) -> np.ndarray:
