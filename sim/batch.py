@@ -174,25 +174,41 @@ class BatchSystem:
         if self._owner is not None:
             self._owner.t = t
 
-    def set_mass(self, b: int, indices: ArrayLike, m: ArrayLike) -> None:
-        """``ParticleSystem.set_mass`` for copy ``b``: masses (kg) of particles ``indices``,
-        ``inf`` pins them; the other copies keep theirs."""
-        b = ck.integer("b", b, 0, self.num - 1)
-        idx, m_arr = _masses(indices, m, self.n)
-        _write_masses(self.pp[b], idx, m_arr)
+    def set_mass(self, b: ArrayLike, indices: ArrayLike, m: ArrayLike) -> None:
+        """``ParticleSystem.set_mass`` per copy: the masses (kg) of particles ``indices`` of
+        copies ``b``; ``inf`` pins them; the other copies and particles keep theirs.
+
+        ``b`` is a copy index or one per entry of ``indices`` (the pairs (b[k], indices[k]) are
+        set, so one call serves a whole batch); ``m`` a scalar or one value per pair.
+        """
+        bb, idx = self._pairs(b, indices)
+        _, m_arr = _masses(idx, m, self.n)
+        _write_masses(self.pp, (bb, idx), m_arr)
         if self._owner is not None:
             self._owner._m[idx] = m_arr
 
-    def set_particles(self, b: int, indices: ArrayLike, x: ArrayLike | None = None,
+    def set_particles(self, b: ArrayLike, indices: ArrayLike, x: ArrayLike | None = None,
                       v: ArrayLike | None = None) -> None:
-        """``ParticleSystem.set_particles`` for copy ``b``: positions ``x`` (m) and/or
-        velocities ``v`` (m/s), ``(k, d)``, of particles ``indices``."""
-        b = ck.integer("b", b, 0, self.num - 1)
-        idx, x_arr, v_arr = _particle_rows(indices, x, v, self.n, self.dim)
+        """``ParticleSystem.set_particles`` per copy: positions ``x`` (m) and/or velocities
+        ``v`` (m/s), ``(k, d)``, of the k pairs (copy ``b[k]``, particle ``indices[k]``);
+        ``b`` may be one copy index for all."""
+        bb, idx = self._pairs(b, indices)
+        _, x_arr, v_arr = _particle_rows(idx, x, v, self.n, self.dim)
         if x_arr is not None:
-            self.Y[b, idx, 0] = x_arr
+            self.Y[bb, idx, 0] = x_arr
         if v_arr is not None:
-            self.Y[b, idx, 1] = v_arr
+            self.Y[bb, idx, 1] = v_arr
+
+    def _pairs(self, b: ArrayLike, indices: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Copy and particle indices, checked and paired: two int64 arrays of one shape (k,)."""
+        idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), self.n)
+        bb = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        if bb.shape[0] == 1:
+            bb = np.repeat(bb, idx.shape[0])
+        elif bb.shape != idx.shape:
+            raise ValueError(f"b must be one copy index or one per index (shape {idx.shape}), "
+                             f"got shape {bb.shape}")
+        return bb, idx
 
     # -- stepping --------------------------------------------------------------------------
     def advance(self, dt: float, nsteps: int = 1, method: str = "rk4") -> np.ndarray:

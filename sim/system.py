@@ -80,11 +80,18 @@ def _masses(indices: ArrayLike, m: ArrayLike, n: int) -> tuple[np.ndarray, np.nd
     return idx, m_arr
 
 
-def _write_masses(pp: np.ndarray, idx: np.ndarray, m: np.ndarray) -> None:
-    """Write masses ``m`` (kg) of particles ``idx`` into packed per-particle parameters ``pp``."""
-    pp[PP_M, idx] = m
+def _write_masses(pp: np.ndarray, idx: np.ndarray | tuple[np.ndarray, np.ndarray],
+                  m: np.ndarray) -> None:
+    """Write masses ``m`` (kg) into packed per-particle parameters: ``pp`` ``(PP_ROWS, n)`` at
+    particles ``idx``, or a batch's ``(B, PP_ROWS, n)`` at pairs ``idx = (copies, particles)``."""
     pinned = np.isinf(m)
-    pp[PP_MINV, idx] = np.where(pinned, 0.0, 1.0 / np.where(pinned, 1.0, m))
+    minv = np.where(pinned, 0.0, 1.0 / np.where(pinned, 1.0, m))
+    if isinstance(idx, tuple):
+        pp[idx[0], PP_M, idx[1]] = m
+        pp[idx[0], PP_MINV, idx[1]] = minv
+    else:
+        pp[PP_M, idx] = m
+        pp[PP_MINV, idx] = minv
 
 
 def _particle_rows(indices: ArrayLike, x: ArrayLike | None, v: ArrayLike | None, n: int,

@@ -125,7 +125,20 @@ def test_bad_anchor_arguments_are_refused_and_change_nothing(call, pattern: str)
 
 def test_batch_refuses_a_copy_out_of_range() -> None:
     batch = BatchSystem(falling(2), 2)
-    with pytest.raises(ValueError, match=r"b must be an integer in \[0, 1\]"):
+    with pytest.raises(ValueError, match=r"b\[0\] = 2 is out of range"):
         batch.set_mass(2, 0, np.inf)
     with pytest.raises(ValueError, match=r"\bb\b"):
         batch.set_particles(-1, [0], x=[[0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"b must be one copy index or one per index"):
+        batch.set_mass([0, 1, 1], [0, 1], 1.0)
+
+
+def test_one_call_sets_pairs_across_copies() -> None:
+    batch = BatchSystem(falling(3), 4)
+    batch.set_mass([0, 2, 3], [1, 0, 2], [np.inf, np.inf, 5.0])
+    batch.set_particles([3, 1], [0, 2], x=[[9.0, 9.0], [8.0, 8.0]])
+    m = batch.pp[:, 0]  # PP_M
+    assert m[0].tolist() == [2.0, np.inf, 2.0] and m[1].tolist() == [2.0, 2.0, 2.0]
+    assert m[2].tolist() == [np.inf, 2.0, 2.0] and m[3].tolist() == [2.0, 2.0, 5.0]
+    assert batch.x[3, 0].tolist() == [9.0, 9.0] and batch.x[1, 2].tolist() == [8.0, 8.0]
+    assert batch.x[0, 0].tolist() == [0.0, 0.0]
