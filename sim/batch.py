@@ -255,8 +255,30 @@ class BatchSystem:
         """Steps each copy completed in the last advance, ``(B,)`` int64."""
         return self._done.copy()
 
+    # -- pickling and copying ------------------------------------------------------------
+    def __reduce__(self) -> tuple[object, ...]:
+        """A batch over a system (``over``) is rebuilt over that system's copy; another keeps
+        its arrays, with the kernels' argument tuple bound to them again (a plain pickle would
+        leave the tuple holding copies that ``advance`` writes instead of ``Y``, ``pp``, ...)."""
+        if self._owner is not None:
+            return (BatchSystem.over, (self._owner,))
+        state = self.__dict__.copy()
+        state.pop("_arrays", None)
+        return (_restore_batch, (state,))
+
     def __repr__(self) -> str:
         return f"BatchSystem(num={self.num}, n={self.n}, d={self.dim}, of {self.template!r})"
+
+
+def _restore_batch(state: dict[str, object]) -> BatchSystem:
+    """Unpickle a ``BatchSystem``: its arrays aligned again and bound for the kernels."""
+    batch = BatchSystem.__new__(BatchSystem)
+    for name, value in state.items():
+        if isinstance(value, np.ndarray) and value.dtype == np.float64:
+            value = aligned.copy(value)
+        setattr(batch, name, value)
+    batch._bind()
+    return batch
 
 
 __all__ = ["FIXED_STEP_METHODS", "PARALLEL_THRESHOLD", "BatchSystem"]

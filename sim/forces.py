@@ -305,6 +305,11 @@ class ForceField(Force):
         self.cfunc = cfunc(C_SIGNATURE)(trampoline)
         self.address = int(self.cfunc.address)
 
+    def __reduce__(self) -> tuple[type[ForceField], tuple[FieldFunction]]:
+        """Pickled as its function (by reference, as pickle stores functions); unpickling
+        compiles the callback again (about half a second)."""
+        return (ForceField, (self.fn,))
+
     def pack(self, scene: PackedScene) -> None:
         if scene.field:
             raise ValueError("a system takes one ForceField; sum several fields in one function")

@@ -532,6 +532,26 @@ class ParticleSystem:
             f"left at the last finite state. {hint}",
             t=self.t, method=method, dt=dt, bound=bound)
 
+    # -- pickling and copying ------------------------------------------------------------
+    def __getstate__(self) -> dict[str, object]:
+        """The state without the views and packed arrays derived from it: ``_Y`` is a view of
+        ``_y`` and the kernels' argument tuple shares the control and scene arrays, links a
+        plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
+        state = self.__dict__.copy()
+        for derived in ("_Y", "_scene", "_args", "_schedule"):
+            state.pop(derived, None)
+        state["_y"] = np.array(self._y)
+        state["_control"] = np.array(self._control)
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._y = aligned.copy(self._y)
+        self._control = aligned.copy(self._control)
+        self._Y = self._y.reshape(self.n, 2, self.dim)
+        self._scene = None  # packed again from the forces and planes on first use
+        self._args = ()
+
     def __repr__(self) -> str:
         names = ", ".join(type(f).__name__ for f in self._forces)
         return (f"ParticleSystem(n={self.n}, d={self.dim}, t={self.t:g}, forces=[{names}], "

@@ -320,6 +320,59 @@ def test_a_second_force_field_is_refused_at_add(failing_field: sim.ForceField) -
     ps.run(1e-3, 1e-3)  # the system still runs with its one field
 
 
+# -- pickling and copying keep a system whole ------------------------------------------------
+@pytest.mark.parametrize("clone", ["pickle", "deepcopy"])
+def test_a_pickled_or_copied_system_runs_on_as_the_original(clone: str) -> None:
+    import copy
+    import pickle
+
+    ps = sim.ParticleSystem([[0.0, 1.0], [1.0, 1.0], [2.0, 1.5]], m=[np.inf, 1.0, 2.0])
+    ps.add(sim.Gravity((0.0, -9.81)), sim.DampedSprings([(0, 1), (1, 2)], ks=100.0, kd=0.5),
+           sim.Plane((0.0, 0.0), (0.0, 1.0), friction=0.3), sim.ControlForce(),
+           sim.ForceField(raises_after))
+    ps.run(0.004, 1e-3)
+    ps.set_mass(2, 3.0)
+    twin = pickle.loads(pickle.dumps(ps)) if clone == "pickle" else copy.deepcopy(ps)
+    for sys_ in (ps, twin):
+        sys_.set_control([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+        sys_.step(4e-4)  # t = 0.0044 s: before the field gives up
+    np.testing.assert_array_equal(twin.get_state(), ps.get_state())
+    assert twin.t == ps.t and twin.m.tolist() == ps.m.tolist()
+    mine = ps.get_state()
+    twin.step(5e-5)  # the copy steps on its own arrays
+    np.testing.assert_array_equal(ps.get_state(), mine)
+    assert not np.array_equal(twin.get_state(), mine)
+    with pytest.raises(sim.ForceFieldError):  # the copy has a working field of its own
+        twin.run(0.01, 1e-3)
+
+
+@pytest.mark.parametrize("clone", ["pickle", "deepcopy"])
+def test_a_pickled_batch_runs_on_as_the_original(clone: str) -> None:
+    import copy
+    import pickle
+
+    template = pair().add(sim.DampedSprings([[0, 1]], ks=10.0, rest=0.5), sim.ControlForce())
+    batch = BatchSystem(template, 3)
+    batch.advance(1e-3, 10)
+    twin = pickle.loads(pickle.dumps(batch)) if clone == "pickle" else copy.deepcopy(batch)
+    for b in (batch, twin):
+        b.ctrl[:, 1, 0] = [1.0, 2.0, 3.0]
+        b.set_mass(1, 0, 2.0)
+        b.advance(1e-3, 50)
+    np.testing.assert_array_equal(twin.Y, batch.Y)
+    assert twin.Y.ctypes.data % 64 == 0  # aligned again
+
+
+def test_a_pickled_batch_over_a_system_stays_over_its_copy() -> None:
+    import pickle
+
+    ps = pair().add(sim.DampedSprings([[0, 1]], ks=10.0, rest=0.5))
+    twin = pickle.loads(pickle.dumps(BatchSystem.over(ps)))
+    twin.advance(1e-3, 10)
+    assert twin.template.t == pytest.approx(0.01) and ps.t == 0.0
+    np.testing.assert_array_equal(twin.Y[0], twin.template.state_view)
+
+
 # -- BatchSystem ----------------------------------------------------------------------------------
 @pytest.fixture
 def batch() -> BatchSystem:
