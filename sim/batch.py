@@ -20,8 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import aligned
+from . import scene_params as sp
 from . import validate as ck
+from .forces import MagneticField
 from .kernels import batch as kbatch
+from .kernels.layout import PP_QB
 from .system import (
     ADAPTIVE_METHODS,
     METHOD_CODES,
@@ -199,9 +202,49 @@ class BatchSystem:
         if v_arr is not None:
             self.Y[bb, idx, 1] = v_arr
 
-    def _pairs(self, b: ArrayLike, indices: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Copy and particle indices, checked and paired: two int64 arrays of one shape (k,)."""
-        idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), self.n)
+    def set_springs(self, b: ArrayLike, indices: ArrayLike | None = None, *,
+                    ks: ArrayLike | None = None, kd: ArrayLike | None = None,
+                    rest: ArrayLike | None = None) -> None:
+        """``ParticleSystem.set_springs`` per copy: the pairs (copy ``b[k]``, spring
+        ``indices[k]``), ``b`` one copy for all; ``indices=None``: every spring of copies
+        ``b``. Values a scalar or one per pair."""
+        n_springs = self.sp_ij.shape[0]
+        if indices is None:
+            copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+            idx = np.tile(sp.spring_indices(None, n_springs), copies.shape[0])
+            bb = np.repeat(copies, n_springs)
+        else:
+            bb, idx = self._pairs(b, sp.spring_indices(indices, n_springs), n_springs)
+        for r, values in sp.spring_values(idx, ks, kd, rest).items():
+            self.sp_par[bb, r, idx] = values
+
+    def set_vortex(self, b: ArrayLike, k: int = 0, **changes: ArrayLike) -> None:
+        """``ParticleSystem.set_vortex`` for copies ``b`` (one index or several): each change
+        one value for all of them or one per copy along a leading axis; the parameters not
+        given keep each copy's own values."""
+        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        row, f_idx = sp.vortex_index(list(self.template.forces), k)
+        cls = type(self.template.forces[f_idx])
+        bases = [cls.from_row(self.vort[c, row], self.dim) for c in copies]
+        _, rows = sp.vortex_rows(bases, self.dim, self.template.x, changes)
+        self.vort[copies, row] = rows
+
+    def set_magnetic_field(self, b: ArrayLike, B: ArrayLike) -> None:
+        """``ParticleSystem.set_magnetic_field`` for copies ``b``: ``B`` (T) one field for all
+        of them or one per copy (2-D ``(k,)``, 3-D ``(k, 3)``)."""
+        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        forces = list(self.template.forces)
+        field = forces[sp.magnetic_force(forces)]
+        assert isinstance(field, MagneticField)
+        _, rows = sp.magnetic_rows(field, B, self.template.x, self.n, copies.shape[0])
+        self.pp[copies, PP_QB:PP_QB + 3] = rows
+
+    def _pairs(self, b: ArrayLike, indices: ArrayLike,
+               count: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Copy indices paired with item indices (particles, or ``count`` springs): two int64
+        arrays of one shape (k,), ``b`` repeated when it is one copy."""
+        idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,),
+                             self.n if count is None else count)
         bb = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
         if bb.shape[0] == 1:
             bb = np.repeat(bb, idx.shape[0])

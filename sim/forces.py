@@ -147,6 +147,21 @@ class DampedSprings(Force):
             raise RuntimeError("rest=None springs get their lengths when added to a system")
         return self.rest
 
+    def replaced(self, local: np.ndarray, ks: ArrayLike | None, kd: ArrayLike | None,
+                 rest: ArrayLike | None) -> DampedSprings:
+        """A copy with the stiffness, damping and/or rest length of springs ``local`` (indices
+        into this object's pairs) changed; each a scalar or one value per index, >= 0."""
+        new = copy.copy(self)
+        k = local.shape[0]
+        for name, value in (("ks", ks), ("kd", kd), ("rest", rest)):
+            if value is None:
+                continue
+            taken = ck.non_negative_array(name, ck.per_item(name, value, k, what="index"))
+            arr = np.array(getattr(self, name) if name != "rest" else self._rest())
+            arr[local] = taken
+            setattr(new, name, _frozen(arr))
+        return new
+
     def pack(self, scene: PackedScene) -> None:
         par = np.zeros((SP_ROWS, self.pairs.shape[0]))
         par[SP_KS] = self.ks
@@ -231,16 +246,51 @@ class Vortex(Force):
             raise ValueError("in a 2-D scene the vortex axis is out of the plane: axis must be "
                              f"(0, 0, +-1), got {self.axis.tolist()}")
 
+    def row(self, d: int) -> np.ndarray:
+        """The packed row ``(VX_COLS,)`` of this vortex in a ``d``-dimensional scene (in 2-D the
+        axis is +-z and its sign goes into the magnitude)."""
+        row = np.zeros(VX_COLS)
+        row[VX_C:VX_C + d] = self.center
+        row[VX_AXIS:VX_AXIS + 3] = self.axis
+        sense = 1.0 if d == 3 else float(np.sign(self.axis[2]))
+        row[VX_MAG] = self.magnitude * sense
+        row[VX_TIGHT] = self.tightness
+        row[VX_PULL] = self.pull
+        row[VX_CORE] = self.core
+        return row
+
     def pack(self, scene: PackedScene) -> None:
-        row = np.zeros((1, VX_COLS))
-        row[0, VX_C:VX_C + scene.d] = self.center
-        row[0, VX_AXIS:VX_AXIS + 3] = self.axis
-        sense = 1.0 if scene.d == 3 else float(np.sign(self.axis[2]))
-        row[0, VX_MAG] = self.magnitude * sense
-        row[0, VX_TIGHT] = self.tightness
-        row[0, VX_PULL] = self.pull
-        row[0, VX_CORE] = self.core
-        scene.add_rows("vort", row)
+        scene.add_rows("vort", self.row(scene.d)[None])
+
+    @classmethod
+    def from_row(cls, row: np.ndarray, d: int) -> Vortex:
+        """The vortex (of this class) whose packed row in a ``d``-dimensional scene is ``row``
+        (the inverse of ``row``; a batch copy's vortex may differ from its template's)."""
+        self = cls.__new__(cls)
+        self.center = _frozen(np.array(row[VX_C:VX_C + d]))
+        self.axis = _frozen(np.array(row[VX_AXIS:VX_AXIS + 3]))
+        sense = 1.0 if d == 3 else float(np.sign(self.axis[2]))
+        self.magnitude = float(row[VX_MAG]) * sense
+        self.tightness = float(row[VX_TIGHT])
+        self.core = float(row[VX_CORE])
+        if cls is not Vortex:
+            self.pull = float(row[VX_PULL])
+        return self
+
+    def replaced(self, **changes: object) -> Vortex:
+        """A new vortex (or tornado) with the given parameters changed, validated as by the
+        constructor: ``center``, ``magnitude``, ``tightness``, ``axis``, ``core`` (and
+        ``pull`` for a ``Tornado``)."""
+        params = {"center": self.center, "magnitude": self.magnitude,
+                  "tightness": self.tightness, "axis": self.axis, "core": self.core}
+        if isinstance(self, Tornado):
+            params["pull"] = self.pull
+        unknown = set(changes) - set(params)
+        if unknown:
+            raise ValueError(f"unknown {type(self).__name__} parameters {sorted(unknown)}; "
+                             f"it takes {', '.join(params)}")
+        params.update(changes)
+        return type(self)(**params)  # type: ignore[arg-type]
 
 
 class Tornado(Vortex):

@@ -15,9 +15,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import aligned
+from . import scene_params as sp
 from . import validate as ck
 from .errors import DivergenceError
-from .forces import Force, ForceField
+from .forces import DampedSprings, Force, ForceField, MagneticField, Vortex
 from .kernels import adaptive as kadapt
 from .kernels import integrate as kint
 from .kernels.fused import stage_schedule
@@ -31,6 +32,10 @@ from .kernels.layout import (
     M_VERLET,
     PP_M,
     PP_MINV,
+    PP_QB,
+    SP_KD,
+    SP_KS,
+    SP_REST,
     STEP_LIMIT,
     STEP_UNDERFLOW,
 )
@@ -317,6 +322,49 @@ class ParticleSystem:
             self._Y[idx, 0] = x_arr
         if v_arr is not None:
             self._Y[idx, 1] = v_arr
+
+    def set_springs(self, indices: ArrayLike | None = None, *, ks: ArrayLike | None = None,
+                    kd: ArrayLike | None = None, rest: ArrayLike | None = None) -> None:
+        """Change the stiffness ``ks`` (N/m), damping ``kd`` (kg/s) and/or rest length ``rest``
+        (m) of springs ``indices`` between steps (springs counted over all ``DampedSprings`` in
+        the order added; ``None``: all). Each value a scalar or one per index, finite, >= 0.
+        A soft robot's muscles are springs whose rest length changes every step."""
+        scene = self.packed()
+        idx = sp.spring_indices(indices, scene.sp_ij.shape[0])
+        rows = sp.spring_values(idx, ks, kd, rest)
+        for f_idx, start, count in sp.spring_owners(self._forces):
+            mine = (idx >= start) & (idx < start + count)
+            if mine.any():
+                springs = self._forces[f_idx]
+                assert isinstance(springs, DampedSprings)
+                part = [rows[r][mine] if r in rows else None for r in (SP_KS, SP_KD, SP_REST)]
+                self._forces[f_idx] = springs.replaced(idx[mine] - start, *part)
+        for r, values in rows.items():
+            scene.sp_par[r, idx] = values
+
+    def set_vortex(self, k: int = 0, **changes: ArrayLike) -> None:
+        """Change vortex (or tornado) ``k``, counted in the order added, between steps:
+        ``center`` (m), ``magnitude``, ``tightness``, ``axis``, ``core`` (m), ``pull`` (a
+        Tornado's), with the constructor's ranges; the others keep their values. A tornado
+        steered over a floor moves its ``center`` every step."""
+        scene = self.packed()
+        row, f_idx = sp.vortex_index(self._forces, k)
+        vortex = self._forces[f_idx]
+        assert isinstance(vortex, Vortex)
+        new, rows = sp.vortex_rows([vortex], self.dim, self.x, changes)
+        self._forces[f_idx] = new[0]
+        scene.vort[row] = rows[0]
+
+    def set_magnetic_field(self, B: ArrayLike) -> None:
+        """Change the field ``B`` (T) of the scene's one ``MagneticField`` between steps: in
+        2-D the out-of-plane scalar, in 3-D a 3-vector; its charges stay."""
+        scene = self.packed()
+        f_idx = sp.magnetic_force(self._forces)
+        field = self._forces[f_idx]
+        assert isinstance(field, MagneticField)
+        new, rows = sp.magnetic_rows(field, B, self.x, self.n, 1)
+        self._forces[f_idx] = new
+        scene.pp[PP_QB:PP_QB + 3] = rows[0]
 
     @property
     def control(self) -> np.ndarray:

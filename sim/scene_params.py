@@ -1,0 +1,129 @@
+"""Scene parameters changed between steps: springs, vortices and tornadoes, the magnetic field.
+
+``ParticleSystem`` and ``BatchSystem`` expose these as methods (``set_springs``,
+``set_vortex``, ``set_magnetic_field``); the functions here check the new values as the
+forces' constructors do and compute what the packed arrays must hold. A system also replaces
+its force objects with updated copies, so that energies, stable steps and a later repack see
+the new values; a batch writes only the copies asked for. Nothing is recompiled: the arrays
+keep their shapes and types.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import validate as ck
+from .forces import DampedSprings, Force, MagneticField, Vortex
+from .kernels.layout import SP_KD, SP_KS, SP_REST
+
+
+def spring_owners(forces: list[Force]) -> list[tuple[int, int, int]]:
+    """``(force index, first spring, count)`` of each ``DampedSprings`` in ``forces``, in the
+    packed order of the scene's springs."""
+    owners = []
+    start = 0
+    for f_idx, force in enumerate(forces):
+        if isinstance(force, DampedSprings):
+            owners.append((f_idx, start, force.pairs.shape[0]))
+            start += force.pairs.shape[0]
+    return owners
+
+
+def spring_indices(indices: ArrayLike | None, count: int) -> np.ndarray:
+    """Spring indices ``(k,)`` into a scene of ``count`` springs (``None``: all of them)."""
+    if count == 0:
+        raise ValueError("the scene has no springs to change (add DampedSprings first)")
+    if indices is None:
+        return np.arange(count)
+    return ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), count)
+
+
+def spring_values(idx: np.ndarray, ks: ArrayLike | None, kd: ArrayLike | None,
+                  rest: ArrayLike | None) -> dict[int, np.ndarray]:
+    """The new values per packed row (``SP_KS``, ``SP_KD``, ``SP_REST``): each ``(k,)``,
+    finite and >= 0; at least one must be given."""
+    rows = {}
+    for row, name, value in ((SP_KS, "ks", ks), (SP_KD, "kd", kd), (SP_REST, "rest", rest)):
+        if value is not None:
+            rows[row] = ck.non_negative_array(name, ck.per_item(name, value, idx.shape[0],
+                                                                 what="index"))
+    if not rows:
+        raise ValueError("set_springs needs at least one of ks (N/m), kd (kg/s), rest (m)")
+    return rows
+
+
+def vortex_index(forces: list[Force], k: object) -> tuple[int, int]:
+    """Vortex ``k`` (counted in the order added): its row in the packed ``vort`` and its
+    position in ``forces``."""
+    vortices = [i for i, f in enumerate(forces) if isinstance(f, Vortex)]
+    if not vortices:
+        raise ValueError("the scene has no Vortex or Tornado to change")
+    row = ck.integer("k", k, 0, len(vortices) - 1)
+    return row, vortices[row]
+
+
+def vortex_rows(bases: list[Vortex], d: int, x: np.ndarray,
+                changes: dict[str, object]) -> tuple[list[Vortex], np.ndarray]:
+    """The vortices ``bases`` (one per row) with ``changes`` applied, each a constructor value
+    or, for several rows, one per row along a leading axis; validated, bound to positions
+    ``x`` ``(n, d)``, and their packed rows ``(rows, VX_COLS)``."""
+    if not changes:
+        raise ValueError("set_vortex needs at least one parameter to change: center, "
+                         "magnitude, tightness, axis, core (pull for a Tornado)")
+    count = len(bases)
+    new = []
+    for r, base in enumerate(bases):
+        vortex = base.replaced(**{key: _row_value(key, value, r, count)
+                                  for key, value in changes.items()})
+        vortex.bind(x)
+        new.append(vortex)
+    return new, np.stack([v.row(d) for v in new])
+
+
+def _row_value(key: str, value: object, r: int, count: int) -> object:
+    """Row ``r``'s value of a per-copy parameter: the value itself, or its r-th entry when it
+    has a leading axis of ``count`` entries beyond the parameter's own shape."""
+    if count == 1:
+        return value
+    arr = np.asarray(value) if not isinstance(value, (int, float)) else None
+    vector = key in ("center", "axis")
+    if arr is not None and arr.ndim == (2 if vector else 1):
+        if arr.shape[0] != count:
+            raise ValueError(f"{key} must be one value for every copy or one per copy "
+                             f"({count}), got shape {arr.shape}")
+        return arr[r]
+    return value
+
+
+def magnetic_force(forces: list[Force]) -> int:
+    """The position of the scene's one ``MagneticField`` in ``forces``."""
+    found = [i for i, f in enumerate(forces) if isinstance(f, MagneticField)]
+    if len(found) != 1:
+        raise ValueError("set_magnetic_field needs a scene with exactly one MagneticField, "
+                         f"this one has {len(found)}")
+    return found[0]
+
+
+def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
+                  count: int) -> tuple[MagneticField, np.ndarray]:
+    """The new field (B in T; 2-D: a scalar, 3-D: a 3-vector; or one per copy along a leading
+    axis of ``count``) and the packed q B rows ``(count, 3, n)``."""
+    d = x.shape[1]
+    B_arr = ck.as_array("B", B)
+    per_copy = B_arr.ndim == (1 if d == 2 else 2)
+    if per_copy and B_arr.shape[0] != count:
+        raise ValueError(f"B must be one field for every copy or one per copy ({count}), got "
+                         f"shape {B_arr.shape}")
+    values = B_arr if per_copy else np.broadcast_to(B_arr, (count, *B_arr.shape))
+    q = ck.per_item("q", field.q, n)
+    rows = np.empty((count, 3, n))
+    first: MagneticField | None = None
+    for r in range(count):
+        new = MagneticField(values[r], q)
+        new.bind(x)
+        rows[r] = new.B[:, None] * q[None, :]
+        first = first or new
+    assert first is not None
+    return first, rows
+
