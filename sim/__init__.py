@@ -6,6 +6,7 @@ itself with a named integrator (``sim.METHODS``) in one compiled numba call per 
 """
 
 from . import validate
+from .batch import BatchSystem
 from .energy import kinetic_energy, momentum, potential_energy, total_energy
 from .errors import DivergenceError, ForceFieldError
 from .forces import (
@@ -27,6 +28,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ADAPTIVE_METHODS",
     "METHODS",
+    "BatchSystem",
     "ControlForce",
     "DampedSprings",
     "DivergenceError",

@@ -24,7 +24,7 @@ from . import scene_params as sp
 from . import validate as ck
 from .forces import MagneticField
 from .kernels import batch as kbatch
-from .kernels.layout import PP_QB
+from .kernels.layout import PP_M, PP_QB
 from .system import (
     ADAPTIVE_METHODS,
     METHOD_CODES,
@@ -163,6 +163,14 @@ class BatchSystem:
         """Velocities (m/s), a ``(B, n, d)`` view."""
         return self.Y[:, :, 1]
 
+    @property
+    def m(self) -> np.ndarray:
+        """Masses (kg), a read-only ``(B, n)`` view, ``inf`` for pinned particles; change them
+        with ``set_mass``."""
+        view = self.pp[:, PP_M]
+        view.flags.writeable = False
+        return view
+
     def reset_copy(self, b: int, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
         """Set copy ``b``'s positions (m) and velocities (m/s), both ``(n, d)`` and finite, and
         time (s); nothing changes if one of them is refused."""
@@ -196,7 +204,7 @@ class BatchSystem:
         ``v`` (m/s), ``(k, d)``, of the k pairs (copy ``b[k]``, particle ``indices[k]``);
         ``b`` may be one copy index for all."""
         bb, idx = self._pairs(b, indices)
-        _, x_arr, v_arr = _particle_rows(idx, x, v, self.n, self.dim)
+        _, x_arr, v_arr = _particle_rows(idx, x, v, self.n, self.dim, checked=True)
         if x_arr is not None:
             self.Y[bb, idx, 0] = x_arr
         if v_arr is not None:
@@ -244,8 +252,8 @@ class BatchSystem:
         """Copy indices paired with item indices (particles, or ``count`` springs): two int64
         arrays of one shape (k,), ``b`` repeated when it is one copy."""
         idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,),
-                             self.n if count is None else count)
-        bb = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+                             self.n if count is None else count, copy=False)
+        bb = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num, copy=False)
         if bb.shape[0] == 1:
             bb = np.repeat(bb, idx.shape[0])
         elif bb.shape != idx.shape:

@@ -73,7 +73,7 @@ def _method_code(method: str) -> int:
 
 def _masses(indices: ArrayLike, m: ArrayLike, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``set_mass``'s arguments checked: particle indices ``(k,)`` and masses ``(k,)`` (kg)."""
-    idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n)
+    idx = _particle_indices(indices, n)
     m_arr = ck.as_array("m", m, allow_inf=True, allowed=f">= {ck.MIN_MASS:.3g} kg or inf")
     m_arr = np.broadcast_to(m_arr, idx.shape) if m_arr.ndim == 0 else m_arr
     if m_arr.shape != idx.shape:
@@ -99,10 +99,18 @@ def _write_masses(pp: np.ndarray, idx: np.ndarray | tuple[np.ndarray, np.ndarray
         pp[PP_MINV, idx] = minv
 
 
-def _particle_rows(indices: ArrayLike, x: ArrayLike | None, v: ArrayLike | None, n: int,
-                   d: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """``set_particles``' arguments checked: indices ``(k,)``, positions, velocities ``(k, d)``."""
-    idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n)
+def _particle_indices(indices: ArrayLike, n: int) -> np.ndarray:
+    """Particle indices ``(k,)`` into ``n`` particles, checked, for use at once (not kept)."""
+    return ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n, copy=False)
+
+
+def _particle_rows(indices: ArrayLike | np.ndarray, x: ArrayLike | None, v: ArrayLike | None,
+                   n: int, d: int, *, checked: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """``set_particles``' arguments checked: indices ``(k,)`` (as they are if ``checked``),
+    positions and velocities ``(k, d)``."""
+    idx = indices if checked else _particle_indices(indices, n)
+    assert isinstance(idx, np.ndarray)
     k = idx.shape[0]
     x_arr = None if x is None else ck.as_array("x", x, (k, d))
     v_arr = None if v is None else ck.as_array("v", v, (k, d))

@@ -147,6 +147,8 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
         if not ok:
             raise ValueError(f"{name} must have shape {_shape_text(shape)}{note}, got "
                              f"{arr.shape}")
+    if arr.size and math.isfinite(float(arr.sum())):  # one pass: every entry finite
+        return arr
     if allowed is None:
         allowed = "a real number or inf" if allow_inf else "finite"
     nan = np.isnan(arr)
@@ -219,11 +221,13 @@ def non_negative_array(name: str, arr: np.ndarray) -> np.ndarray:
 
 
 def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
-                count: int | None = None) -> np.ndarray:
-    """``value`` as a fresh C-contiguous int64 array of ``shape`` (``None``: any length) whose
+                count: int | None = None, *, copy: bool = True) -> np.ndarray:
+    """``value`` as a C-contiguous int64 array of ``shape`` (``None``: any length) whose
     entries index ``count`` items (in [0, count - 1]; any integer when ``count`` is None).
 
-    An empty list is taken whatever its dtype (``[]`` is float64 to NumPy).
+    A fresh copy, unless ``copy=False`` (for indices used at once and not kept, an int64
+    array may then come back as it is). An empty list is taken whatever its dtype (``[]`` is
+    float64 to NumPy).
     """
     raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
     if raw.size == 0:
@@ -233,8 +237,9 @@ def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
         raise ValueError(f"{name} must have shape {_shape_text(shape)}, got {raw.shape}")
     if raw.dtype.kind not in "iu":
         raise ValueError(f"{name} must hold integer indices, got dtype {raw.dtype}")
-    out = np.array(raw, dtype=np.int64, order="C")  # a copy the caller cannot change
-    if count is not None:
+    out = (np.array(raw, dtype=np.int64, order="C") if copy  # a copy the caller cannot change
+           else np.ascontiguousarray(raw, dtype=np.int64))
+    if count is not None and out.size and (out.min() < 0 or out.max() >= count):
         bad = (out < 0) | (out >= count)
         if bad.any():
             where = tuple(int(i) for i in np.argwhere(bad)[0])

@@ -137,7 +137,7 @@ def test_one_call_sets_pairs_across_copies() -> None:
     batch = BatchSystem(falling(3), 4)
     batch.set_mass([0, 2, 3], [1, 0, 2], [np.inf, np.inf, 5.0])
     batch.set_particles([3, 1], [0, 2], x=[[9.0, 9.0], [8.0, 8.0]])
-    m = batch.pp[:, 0]  # PP_M
+    m = batch.m
     assert m[0].tolist() == [2.0, np.inf, 2.0] and m[1].tolist() == [2.0, 2.0, 2.0]
     assert m[2].tolist() == [np.inf, 2.0, 2.0] and m[3].tolist() == [2.0, 2.0, 5.0]
     assert batch.x[3, 0].tolist() == [9.0, 9.0] and batch.x[1, 2].tolist() == [8.0, 8.0]
