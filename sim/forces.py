@@ -205,7 +205,12 @@ class MagneticField(Force):
                              f"along z), got {self.B.tolist()}")
         if d == 3 and self.planar:
             raise ValueError("B in a 3-D scene must be a 3-vector, got a scalar")
-        ck.per_item("q", self.q, x.shape[0])
+        q = ck.per_item("q", self.q, x.shape[0])
+        with np.errstate(over="ignore"):
+            qB = self.B[:, None] * q[None, :]
+        if not np.isfinite(qB).all():
+            raise ValueError(f"q * B must be finite in float64 (|q B| <= 1.8e308 C T), got "
+                             f"B = {self.B.tolist()} and q up to {float(np.abs(q).max()):g}")
 
     def pack(self, scene: PackedScene) -> None:
         q = ck.per_item("q", self.q, scene.n)

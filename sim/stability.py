@@ -32,6 +32,9 @@ _POLY = {
     "rk4": np.array([1.0, 1.0, 1 / 2, 1 / 6, 1 / 24]),
 }
 SYMPLECTIC = ("symplectic_euler", "verlet")
+#: the estimate where the stable step lies below float64's range: the least positive double (0
+#: is kept for "unstable at every step", explicit Euler or midpoint on an undamped spring)
+TINY_DT = 5e-324
 UNBOUNDED = ("implicit_euler", "rk45")
 
 BOUND_TEXT = {
@@ -54,20 +57,25 @@ def modal_rates(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
     kd_sum = np.zeros(n)
     for col, other in ((0, 1), (1, 0)):
         weight = 1.0 + (minv[sp_ij[:, other]] > 0)
-        np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[SP_KS])
-        np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[SP_KD])
+        with np.errstate(over="ignore"):  # a sum beyond float64 is inf: see stable_dt_from
+            np.add.at(ks_sum, sp_ij[:, col], weight * sp_par[SP_KS])
+            np.add.at(kd_sum, sp_ij[:, col], weight * sp_par[SP_KD])
     qb = pp[PP_QB + 2] if d == 2 else pp[PP_QB:PP_QB + 3]
     cyclotron = np.abs(qb) if d == 2 else np.linalg.norm(qb, axis=0)
     free = minv > 0
-    omega = np.sqrt(ks_sum[free] * minv[free]) + cyclotron[free] * minv[free]
-    gamma = (pp[PP_DRAG, free] + kd_sum[free]) * minv[free]
+    with np.errstate(over="ignore"):  # a rate beyond float64 is inf: see stable_dt_from
+        omega = np.sqrt(ks_sum[free]) * np.sqrt(minv[free]) + cyclotron[free] * minv[free]
+        gamma = (pp[PP_DRAG, free] + kd_sum[free]) * minv[free]
     return omega, gamma
 
 
 def _eigenvalues(omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
-    disc = (gamma / 2) ** 2 - omega ** 2
-    root = np.sqrt(disc.astype(complex))
-    return -gamma / 2 - root  # the root farther from the origin (for overdamped modes)
+    """-gamma/2 - sqrt(gamma^2/4 - omega^2), the root farther from the origin (for overdamped
+    modes), computed on rates scaled to at most 1 so that no square overflows."""
+    scale = np.maximum(np.maximum(gamma / 2, omega), 1e-300)
+    g, w = gamma / 2 / scale, omega / scale
+    root = np.sqrt((g * g - w * w).astype(complex))
+    return (-g - root) * scale
 
 
 def _poly_dt(coeffs: np.ndarray, lam: np.ndarray) -> np.ndarray:
@@ -109,16 +117,17 @@ def stable_dt_from(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
     omega, gamma = modal_rates(pp, sp_ij, sp_par, d)
     if omega.size == 0:
         return math.inf
+    if not (np.isfinite(omega).all() and np.isfinite(gamma).all()):
+        return TINY_DT  # a rate beyond float64 (ks / m > 1e308, say): no step is small enough
     if method in SYMPLECTIC:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.where(omega > 0,
-                         (-gamma + np.sqrt(gamma ** 2 + 4 * omega ** 2)) / np.maximum(
-                             omega ** 2, 1e-300),
-                         np.where(gamma > 0, 2.0 / np.maximum(gamma, 1e-300), np.inf))
-        return float(np.min(h))
+        # h^2 omega^2 + 2 h gamma = 4 solved as 4 / (gamma + sqrt(gamma^2 + 4 omega^2)), which
+        # neither overflows nor divides by omega^2 (2 / gamma without springs, inf at rest)
+        with np.errstate(divide="ignore"):
+            h = 4.0 / (gamma + np.hypot(gamma, 2.0 * omega))
+        return max(float(np.min(h)), TINY_DT)
     if method not in _POLY:
         raise ValueError(f"no stability model for method {method!r}")
     if method in ("euler", "midpoint") and np.any((gamma == 0) & (omega > 0)):
         return 0.0  # their stability regions miss the imaginary axis: undamped modes grow
     lam = _eigenvalues(omega, gamma)
-    return float(np.min(_poly_dt(_POLY[method], lam)))
+    return max(float(np.min(_poly_dt(_POLY[method], lam))), TINY_DT)

@@ -411,7 +411,9 @@ class ParticleSystem:
         kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
         if self._field is not None:
             self._check_field(tt, Y)
-        if not math.isfinite(dy.sum()) and not np.isfinite(dy).all():  # sum first: cheaper
+        with np.errstate(over="ignore", invalid="ignore"):  # inf + -inf is no warning here
+            total = float(dy.sum())
+        if not math.isfinite(total) and not np.isfinite(dy).all():  # sum first: cheaper
             i = int(np.flatnonzero(~np.isfinite(dy))[0]) // (2 * self.dim)
             raise DivergenceError(
                 f"the derivative at t={tt:.6g} s is not finite (particle {i}): a force "
@@ -492,10 +494,12 @@ class ParticleSystem:
                 raise ValueError(f"method {method!r} is unstable on this scene at any dt "
                                  f"({BOUND_TEXT[method]}); use rk4, verlet, symplectic_euler "
                                  "or implicit_euler")
-            need = dt / (0.9 * bound)
-            if need > MAX_AUTO_SUBSTEPS:
+            with np.errstate(over="ignore"):
+                need = dt / (0.9 * bound)
+            if not need <= MAX_AUTO_SUBSTEPS:  # also inf, from a bound of 5e-324
+                count = f"{math.ceil(need):,}" if need < 1e9 else f"{need:.3g}"
                 raise ValueError(
-                    f"substeps='auto' would take {math.ceil(need):,} substeps of {method!r} "
+                    f"substeps='auto' would take {count} substeps of {method!r} "
                     f"(its stable step here is about {bound:.3g} s, dt is {dt:g} s), more than "
                     f"the cap of {MAX_AUTO_SUBSTEPS:,}: the scene is too stiff for an explicit "
                     "method at this dt. Use method='implicit_euler' (stable at any dt), or pass "

@@ -147,7 +147,9 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
         if not ok:
             raise ValueError(f"{name} must have shape {_shape_text(shape)}{note}, got "
                              f"{arr.shape}")
-    if arr.size and math.isfinite(float(arr.sum())):  # one pass: every entry finite
+    with np.errstate(over="ignore", invalid="ignore"):  # 1e308 + 1e308 is no error here
+        total = float(arr.sum()) if arr.size else math.nan
+    if math.isfinite(total):  # one pass: every entry finite
         return arr
     if allowed is None:
         allowed = "a real number or inf" if allow_inf else "finite"

@@ -442,3 +442,48 @@ def test_every_message_names_an_allowed_range() -> None:
         with pytest.raises(ValueError) as info:
             make()
         assert re.search(r"must (be|have)", str(info.value))
+
+
+# -- rates beyond float64: estimates stay numbers, messages stay readable ----------------------
+def test_stable_dt_of_an_overflowing_rate_is_tiny_not_nan() -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0], [1.0, 0.0]],
+                            m=[np.inf, 1e-300])
+    ps.add(sim.DampedSprings([(0, 1)], ks=1e300, rest=0.5))  # omega = sqrt(ks / m) = 1e300
+    assert ps.stable_dt("verlet") == pytest.approx(2e-300, rel=1e-12)  # was NaN
+    assert ps.stable_dt("rk4") == pytest.approx(2.785e-300, rel=1e-3)  # was 0 ("unstable")
+    ps.add(sim.MagneticField(1e10))  # q B / m = 1e310: beyond float64
+    for method in ("symplectic_euler", "verlet", "rk4"):
+        assert ps.stable_dt(method) == 5e-324
+    with pytest.raises(ValueError, match=r"substeps='auto' would take inf substeps"):
+        ps.run(0.01, 1e-3, "verlet", substeps="auto")
+    with pytest.raises(sim.DivergenceError):
+        ps.run(0.01, 1e-3, "verlet")
+    assert np.isfinite(ps.get_state()).all()
+
+
+def test_stable_dt_of_a_huge_but_finite_rate_is_its_closed_form() -> None:
+    # one spring to an anchor: omega = sqrt(ks / m); symplectic methods need h omega < 2
+    ps = sim.ParticleSystem([[0.0, 0.0], [1.0, 0.0]], m=[np.inf, 1.0])
+    ps.add(sim.DampedSprings([(0, 1)], ks=1e308, rest=0.5))
+    assert ps.stable_dt("verlet") == pytest.approx(2.0 / 1e154, rel=1e-12)
+    assert ps.stable_dt("rk4") == pytest.approx(2.785 / 1e154, rel=1e-3)
+    with pytest.raises(ValueError, match=r"would take 5\.56e\+150 substeps"):
+        ps.run(0.01, 1e-3, "verlet", substeps="auto")
+
+
+def test_deriv_of_an_overflowing_force_raises_without_a_warning() -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0]], m=1e10).add(sim.Gravity([-1e300, 1e300]))
+    with pytest.raises(sim.DivergenceError, match="not finite"):
+        ps.deriv()  # the suite turns RuntimeWarnings into errors
+
+
+def test_an_overflowing_magnetic_product_is_refused_at_add() -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0]], [[1.0, 0.0]])
+    with pytest.raises(ValueError, match=r"q \* B must be finite"):
+        ps.add(sim.MagneticField(1e200, 1e200))
+    assert ps.forces == ()
+
+
+def test_huge_finite_arrays_are_taken_without_a_warning() -> None:
+    ps = sim.ParticleSystem([[1e308, 1e308]], [[-1e308, 1e308]], max_abs=1.7e308)
+    assert ps.x[0, 0] == 1e308
