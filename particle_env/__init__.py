@@ -1,21 +1,33 @@
 """Gymnasium environments on the ``sim`` particle simulator.
 
-Importing the package registers ``particle_env/ParticleReach-v0``, ``particle_env/ChainReach-v0``
-and ``particle_env/VortexNav-v0`` for ``gymnasium.make`` and, with native batched vector envs,
-for ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``. ``particle_env.sb3``
-adapts a vector env for Stable-Baselines3.
+Importing the package registers ``particle_env/ParticleReach-v0``, ``particle_env/ChainReach-v0``,
+``particle_env/VortexNav-v0`` (``ENV_IDS``) and ``particle_env/ChainLift-v0`` (``CHAIN_LIFT_ID``)
+for ``gymnasium.make`` and, with native batched vector envs, for
+``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; ``ALL_ENV_IDS`` lists all
+four. ``particle_env/RopeShape-v0`` (``ROPE_SHAPE_ID``), a picker task, is registered alike but
+kept out of ``ALL_ENV_IDS`` (whose shared tests assume control-force actions), and so is
+``particle_env/ClothFold-v0`` (``CLOTH_FOLD_ID``).
+``particle_env.sb3`` adapts a vector env for Stable-Baselines3.
 """
 
 from gymnasium.envs.registration import register, registry
 
 from ._base import ParticleEnv, PhysicsDivergenceWarning
+from .chain_lift import ChainLiftEnv, ChainLiftVectorEnv
 from .chain_reach import ChainReachEnv, ChainReachVectorEnv
+from .cloth_fold import ClothFoldEnv, ClothFoldVectorEnv
 from .particle_reach import ParticleReachEnv, ParticleReachVectorEnv
+from .rope_shape import RopeShapeEnv, RopeShapeVectorEnv
 from .vector import ParticleVectorEnv
 from .vortex_nav import VortexNavEnv, VortexNavVectorEnv
 
 ENV_IDS = ("particle_env/ParticleReach-v0", "particle_env/ChainReach-v0",
            "particle_env/VortexNav-v0")
+# ENV_IDS keeps its three entries for now: tests/test_env_inputs.py unpacks it into three names
+CHAIN_LIFT_ID = "particle_env/ChainLift-v0"
+ALL_ENV_IDS = (*ENV_IDS, CHAIN_LIFT_ID)
+ROPE_SHAPE_ID = "particle_env/RopeShape-v0"
+CLOTH_FOLD_ID = "particle_env/ClothFold-v0"
 
 for _env_id, _module, _name in zip(
         ENV_IDS, ("particle_reach", "chain_reach", "vortex_nav"),
@@ -24,16 +36,38 @@ for _env_id, _module, _name in zip(
         register(id=_env_id, entry_point=f"particle_env.{_module}:{_name}Env",
                  vector_entry_point=f"particle_env.{_module}:{_name}VectorEnv",
                  max_episode_steps=200)
+if CHAIN_LIFT_ID not in registry:
+    register(id=CHAIN_LIFT_ID, entry_point="particle_env.chain_lift:ChainLiftEnv",
+             vector_entry_point="particle_env.chain_lift:ChainLiftVectorEnv",
+             max_episode_steps=ChainLiftEnv.default_max_episode_steps)
+if ROPE_SHAPE_ID not in registry:
+    register(id=ROPE_SHAPE_ID, entry_point="particle_env.rope_shape:RopeShapeEnv",
+             vector_entry_point="particle_env.rope_shape:RopeShapeVectorEnv",
+             max_episode_steps=RopeShapeEnv.default_max_episode_steps)
+if CLOTH_FOLD_ID not in registry:
+    register(id=CLOTH_FOLD_ID, entry_point="particle_env.cloth_fold:ClothFoldEnv",
+             vector_entry_point="particle_env.cloth_fold:ClothFoldVectorEnv",
+             max_episode_steps=ClothFoldEnv.default_max_episode_steps)
 
 __all__ = [
+    "ALL_ENV_IDS",
+    "CHAIN_LIFT_ID",
+    "CLOTH_FOLD_ID",
     "ENV_IDS",
+    "ROPE_SHAPE_ID",
+    "ChainLiftEnv",
+    "ChainLiftVectorEnv",
     "ChainReachEnv",
     "ChainReachVectorEnv",
+    "ClothFoldEnv",
+    "ClothFoldVectorEnv",
     "ParticleEnv",
     "ParticleReachEnv",
     "ParticleReachVectorEnv",
     "ParticleVectorEnv",
     "PhysicsDivergenceWarning",
+    "RopeShapeEnv",
+    "RopeShapeVectorEnv",
     "VortexNavEnv",
     "VortexNavVectorEnv",
 ]

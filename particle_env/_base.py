@@ -5,10 +5,18 @@ the compiled kernels of :mod:`particle_env._kernels`.
 A single env steps a one-copy ``sim.batch.BatchSystem`` that shares its ``ParticleSystem``'s
 arrays, and the native vector env steps a ``BatchSystem`` of N copies with the same kernels, so
 the two agree bitwise.
+
+**Task state.** A task that needs memory beyond the physics (a hold counter; later a picker's
+position and grip, a goal's shape) declares ``task_state_size`` float64 entries per copy. The
+env keeps them in an array ``(B, task_state_size)`` beside the batch: ``apply_start`` sets a
+copy's row from ``Start.task`` (zeros by default) at every reset and autoreset, ``observe``
+reads and, after a physics step (``stepped=True``), updates it, and pickling carries it. Single
+and vector env run the same ``apply_start`` and ``observe`` on it, so they stay bitwise equal.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable
@@ -22,7 +30,7 @@ from gymnasium import spaces
 import sim
 from sim import validate as ck
 from sim.batch import FIXED_STEP_METHODS, BatchSystem
-from sim.kernels.layout import PL_N, PL_P, PP_M, SP_KS
+from sim.kernels.layout import PL_KF, PL_N, PL_P, PP_M, PP_MINV, SP_KD, SP_KS
 from sim.system import METHOD_CODES
 
 from . import _kernels as kern
@@ -40,8 +48,9 @@ class PhysicsDivergenceWarning(UserWarning):
 @dataclass
 class Start:
     """An episode's start: positions ``x`` and velocities ``v`` ``(n, d)`` (m, m/s), the target
-    ``(d,)`` (m) and, for domain randomisation, scene arrays replacing the defaults (``None``:
-    the scene as constructed), in the layout of :mod:`sim.kernels.layout`."""
+    ``(d,)`` (m), for domain randomisation scene arrays replacing the defaults (``None``: the
+    scene as constructed), in the layout of :mod:`sim.kernels.layout`, and the task state's
+    first row ``(task_state_size,)`` (``None``: zeros)."""
 
     x: np.ndarray
     v: np.ndarray
@@ -51,6 +60,7 @@ class Start:
     sp_par: np.ndarray | None = None
     vort: np.ndarray | None = None
     planes: np.ndarray | None = None
+    task: np.ndarray | None = None
 
 
 #: a check of the vocabulary, ``check(name, value)``, returning the value as a float
@@ -102,8 +112,9 @@ def stability_note(method: str, h: float, ks: float, m: float) -> str:
 
 class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     """Base class; subclasses check their arguments and build the scene in ``__init__``, call
-    ``_setup``, list their reset options in ``option_checks`` and define ``_sample``. See the
-    concrete environments for the documentation of each task.
+    ``_setup``, list their reset options in ``option_checks`` and define ``_sample``; a task
+    with a task state (module docstring) sets ``task_state_size`` and overrides ``observe``.
+    See the concrete environments for the documentation of each task.
 
     Input is taken with :mod:`sim.validate` where it enters (constructor, ``reset``); per step
     only the action is checked: a single env takes exactly shape ``(A,)``, a vector env
@@ -114,6 +125,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     #: the time limit registered with the env (steps); the vector env uses it by default
     default_max_episode_steps: ClassVar[int] = 200
     frame_size: tuple[int, int] = (256, 256)  # (W, H) pixels
+    #: float64 entries of per-copy task state (see the module docstring); 0: none. Set on the
+    #: class, or in ``__init__`` before ``_setup`` when it depends on the arguments
+    task_state_size: int = 0
     particle_radius: float = 0.04  # drawn radius (m)
 
     system: sim.ParticleSystem
@@ -125,7 +139,12 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                pos_idx: np.ndarray, vel_idx: np.ndarray, track: int, pos_bound: float,
                vel_bound: float, w_dist: float, w_ctrl: float, bonus: float, radius: float,
                vmax: float, view: tuple[float, float, float, float],
-               render_mode: str | None) -> None:
+               render_mode: str | None,
+               extra_bounds: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())) -> None:
+        """Shared set-up. The observation is ``pos_idx``'s positions, ``vel_idx``'s velocities,
+        the target and target - x[track] (bounds ``pos_bound`` m, ``vel_bound`` m/s,
+        ``pos_bound``, ``2 pos_bound``), then entries a task appends in ``observe``, bounded by
+        ``extra_bounds = (lows, highs)``."""
         # the task's own arguments are checked by its constructor; these are shared by all
         integrator = ck.one_of("integrator", integrator, FIXED_STEP_METHODS)
         dt = ck.positive("dt", dt, "s")
@@ -150,8 +169,10 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         lo = np.concatenate([np.full(d * len(pos_idx), -pos_bound),
                              np.full(d * len(vel_idx), -vel_bound),
                              np.full(d, -pos_bound), np.full(d, -2 * pos_bound)])
+        hi = np.concatenate([-lo, np.asarray(extra_bounds[1], dtype=np.float64)])
+        lo = np.concatenate([lo, np.asarray(extra_bounds[0], dtype=np.float64)])
         self._obs_lo = lo
-        self._obs_hi = -lo
+        self._obs_hi = hi
         self._par = np.zeros(kern.N_PAR)
         self._par[kern.P_W_DIST] = w_dist
         self._par[kern.P_W_CTRL] = w_ctrl
@@ -159,7 +180,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._par[kern.P_RADIUS] = radius
         self._par[kern.P_VMAX] = vmax
         self.action_space = spaces.Box(-1.0, 1.0, (n_act,), dtype=np.float32)
-        self.observation_space = spaces.Box(lo.astype(np.float32), (-lo).astype(np.float32),
+        self.observation_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32),
                                             dtype=np.float32)
         self.view = view
         scene = system.packed()
@@ -170,9 +191,12 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._act = np.zeros((1, n_act))
         self._obs = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
         self._out = np.zeros((1, kern.OUT_COLS))
-        self._obs_args = (self._batch.Y, self._target, self._act, self._pos_idx, self._vel_idx,
-                          self._track, self._obs_lo, self._obs_hi, self._par, self._obs,
-                          self._out)
+        self._task = np.zeros((1, self.task_state_size))
+        #: ``observe`` of the single env after a step, its arguments bound (no Python frame)
+        self._observe_step: Callable[[], Any] = functools.partial(
+            kern.observe_reward, self._batch.Y, self._target, self._act, self._pos_idx,
+            self._vel_idx, self._track, self._obs_lo, self._obs_hi, self._par, self._obs,
+            self._out)
         self._act_args = (self._act_rows, self._act_cols, self._act_scale, self._batch.ctrl,
                           self._act)
         self._act_shape = (n_act,)
@@ -213,9 +237,33 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         ``opts`` are reset options already taken by ``check_options``."""
         raise NotImplementedError
 
+    def chain_overrides(self, start: Start, rng: np.random.Generator,
+                        opts: dict[str, Any]) -> Start:
+        """``start`` with the scene of a spring chain drawn for the episode: ``mass`` (kg),
+        ``stiffness`` (N/m), ``damping`` (kg/s) and floor ``friction`` from ``opts`` where given,
+        else from the task's ``ranges`` (one draw each, in that order); the arrays of those
+        that differ from the constructed scene replace its defaults (``Start.pp`` etc.)."""
+        ranges: dict[str, tuple[float, float]] = self.ranges  # type: ignore[attr-defined]
+        vals = {key: opts[key] if key in opts else draw(rng, rr) for key, rr in ranges.items()}
+        if vals["mass"] != ranges["mass"][0]:
+            pp = self._scene0["pp"].copy()
+            pp[PP_M], pp[PP_MINV] = vals["mass"], 1.0 / vals["mass"]
+            start.pp = pp
+        if (vals["stiffness"], vals["damping"]) != (ranges["stiffness"][0],
+                                                    ranges["damping"][0]):
+            sp = self._scene0["sp_par"].copy()
+            sp[SP_KS], sp[SP_KD] = vals["stiffness"], vals["damping"]
+            start.sp_par = sp
+        if vals["friction"] != ranges["friction"][0]:
+            planes = self._scene0["planes"].copy()
+            planes[:, PL_KF] = vals["friction"]
+            start.planes = planes
+        return start
+
     def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray,
-                    randomised: np.ndarray) -> None:
-        """Write ``start`` into copy ``b`` of ``batch`` and row ``b`` of ``target``.
+                    randomised: np.ndarray, task: np.ndarray) -> None:
+        """Write ``start`` into copy ``b`` of ``batch``, row ``b`` of ``target`` and row ``b``
+        of the task state ``task`` ``(B, task_state_size)`` (zeros unless ``start.task``).
 
         ``randomised[b]`` records whether copy b's scene arrays were replaced by an earlier start
         (then the defaults are restored when ``start`` has none).
@@ -232,11 +280,15 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                 getattr(batch, name)[b] = self._scene0[name]
         randomised[b] = custom
         target[b] = start.target
+        task[b] = 0.0 if start.task is None else start.task
 
-    def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, obs: np.ndarray,
-                out: np.ndarray) -> None:
+    def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, task: np.ndarray,
+                obs: np.ndarray, out: np.ndarray, stepped: bool) -> None:
         """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS)`` of the
-        states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m) and clipped actions ``(B, A)``."""
+        states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m), clipped actions ``(B, A)`` and
+        task states ``task`` ``(B, task_state_size)``. ``stepped``: called after a physics step
+        (a task updates its state then) rather than at a reset. A task overriding this also
+        sets ``self._observe_step`` (the same for the single env, ``stepped=True``)."""
         kern.observe_reward(Y, target, act, self._pos_idx, self._vel_idx, self._track,
                             self._obs_lo, self._obs_hi, self._par, obs, out)
 
@@ -268,14 +320,18 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         opts = self.check_options(options)  # first: a refused option changes nothing
         super().reset(seed=seed)
         start = self._sample(self.np_random, opts)
-        self.apply_start(self._batch, 0, start, self._target, self._randomised)
+        self.apply_start(self._batch, 0, start, self._target, self._randomised, self._task)
         self._act[:] = 0.0
-        self.observe(self._batch.Y, self._target, self._act, self._obs, self._out)
+        self.observe(self._batch.Y, self._target, self._act, self._task, self._obs, self._out,
+                     False)
         if self.render_mode == "human":
             self.render()
         return self._obs[0].copy(), {"distance": float(self._out[0, kern.OUT_DISTANCE])}
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def apply_action(self, action: Any) -> None:
+        """Take one action ``(A,)`` before the physics step: checked, clipped and, by default,
+        written into the control forces (a task with other actuators, such as pickers,
+        overrides this); a refused action raises ``ValueError`` and changes nothing."""
         if (type(action) is np.ndarray and action.shape == self._act_shape
                 and action.dtype in _FLOATS):
             # fast path: the kernel reads float32 or float64 actions as they are
@@ -285,8 +341,11 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         else:  # exactly (A,): a (1, A) or (A, 1) array is refused, not reshaped
             a = ck.as_array("action", action, self._act_shape)
             self.write_action(a[None], self._batch.ctrl, self._act, "action")
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self.apply_action(action)
         diverged = self._batch.advance_code(self._h, self.substeps, self._code) > 0
-        kern.observe_reward(*self._obs_args)
+        self._observe_step()
         reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()
         if diverged:
             warnings.warn(self.divergence_message(self._batch.pp[0], self._batch.sp_par[0]),
@@ -301,6 +360,11 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     def target(self) -> np.ndarray:
         """The current target (m), ``(d,)``."""
         return self._target[0].copy()
+
+    @property
+    def task_state(self) -> np.ndarray:
+        """The current task state, ``(task_state_size,)`` (see the module docstring)."""
+        return self._task[0].copy()
 
     # -- rendering -------------------------------------------------------------------------
     def _make_canvas(self) -> Canvas:
@@ -318,8 +382,10 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                 canvas.half_plane(p, nrm, GROUND, canvas.background)
         canvas.clear()
 
-    def render_copy(self, Y: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """An ``(H, W, 3)`` uint8 frame of one copy's state ``Y`` ``(n, 2, d)`` and target."""
+    def render_copy(self, Y: np.ndarray, target: np.ndarray,
+                    task: np.ndarray | None = None) -> np.ndarray:
+        """An ``(H, W, 3)`` uint8 frame of one copy's state ``Y`` ``(n, 2, d)``, target and task
+        state row ``(task_state_size,)`` (which a task with a goal shape draws)."""
         if self._canvas is None:
             self._canvas = self._make_canvas()
         c = self._canvas
@@ -342,7 +408,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
             gym.logger.warn("render() called without a render_mode; pass render_mode="
                             "'rgb_array' or 'human' to gymnasium.make")
             return None
-        frame = self.render_copy(self._batch.Y[0], self._target[0])
+        frame = self.render_copy(self._batch.Y[0], self._target[0], self._task[0])
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
@@ -362,7 +428,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                 "arrays": {"Y": b.Y.copy(), "t": b.t.copy(), "ctrl": b.ctrl.copy(),
                            "target": self._target.copy(), "act": self._act.copy(),
                            "obs": self._obs.copy(), "out": self._out.copy(),
-                           "randomised": self._randomised.copy(),
+                           "randomised": self._randomised.copy(), "task": self._task.copy(),
                            **{name: getattr(b, name).copy() for name in SCENE_ARRAYS}},
                 "np_random": self._np_random, "np_random_seed": self._np_random_seed}
 
@@ -378,5 +444,6 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs[...] = arrays["obs"]
         self._out[...] = arrays["out"]
         self._randomised[...] = arrays["randomised"]
+        self._task[...] = arrays.get("task", 0.0)  # pickles made before task states had none
         self._np_random = state["np_random"]
         self._np_random_seed = state["np_random_seed"]

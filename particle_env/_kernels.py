@@ -6,6 +6,8 @@ reward do not depend on the batch it sits in: a vector env agrees bitwise with s
 - ``write_control`` checks and clips the actions ``(B, A)`` in [-1, 1] and scales them into the
   control forces ``ctrl`` ``(B, n, d)`` (N).
 - ``observe_reward`` builds float32 observations ``(B, O)`` and the reward terms ``(B, OUT_COLS)``.
+- ``observe_hold`` does the same for a task whose success is to hold the tracked particle inside
+  the target radius for ``hold_steps`` consecutive steps, counted in the per-copy task state.
 """
 
 import math
@@ -16,10 +18,14 @@ from numba import njit
 
 from sim.kernels._cache import guard_caches
 
-# before the kernels below are decorated: drop them from the cache folder numba uses (in-tree,
-# NUMBA_CACHE_DIR or, for a read-only install, the user-wide one) if compiled from another source;
-# they call no kernel of another file, so this file is all they depend on
-KERNEL_CACHE = guard_caches(Path(__file__).resolve().parent, [Path(__file__).resolve()])
+# before the kernels below are decorated: drop the package's cached kernels from the folder numba
+# uses (in-tree, NUMBA_CACHE_DIR or, for a read-only install, the user-wide one) if compiled from
+# other sources. One stamp per folder, so it covers every file of the package with cached kernels
+# (this one, the pickers', the rope's...). The package imports this module first, so the check
+# runs before any of them loads.
+_HERE = Path(__file__).resolve().parent
+KERNEL_SOURCES = tuple(p for p in sorted(_HERE.glob("*.py")) if "cache=True" in p.read_text())
+KERNEL_CACHE = guard_caches(_HERE, KERNEL_SOURCES)
 
 # columns of the ``out`` array of ``observe_reward``
 OUT_REWARD = 0  # total reward
@@ -36,7 +42,11 @@ P_W_CTRL = 1  # weight of the squared action
 P_BONUS = 2  # success bonus
 P_RADIUS = 3  # success radius (m)
 P_VMAX = 4  # success needs the tracked particle slower than this (m/s)
-N_PAR = 5
+P_HOLD = 5  # observe_hold: consecutive steps inside the radius that make a success
+N_PAR = 6
+
+# entries of a copy's task state in ``observe_hold``
+T_HOLD = 0  # consecutive steps (so far) with the tracked particle inside the radius
 
 
 @njit(cache=True, _nrt=False)
@@ -61,6 +71,25 @@ def write_control(action, rows, cols, scale, ctrl, clipped):
             clipped[b, j] = a
             ctrl[b, rows[j], cols[j]] = scale[j] * a
     return 0
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def write_reward(act, b, dist, success, par, out):
+    """Copy ``b``'s reward terms into ``out[b]`` (columns ``OUT_*``): ``-w_dist * dist``,
+    ``-w_ctrl * |act[b]|^2``, the bonus if ``success``, their sum, the distance (m) and the
+    success flag."""
+    a2 = 0.0
+    for j in range(act.shape[1]):
+        a2 += act[b, j] * act[b, j]
+    r_dist = -par[P_W_DIST] * dist
+    r_ctrl = -par[P_W_CTRL] * a2
+    r_succ = par[P_BONUS] if success else 0.0
+    out[b, OUT_REWARD] = r_dist + r_ctrl + r_succ
+    out[b, OUT_DIST] = r_dist
+    out[b, OUT_CTRL] = r_ctrl
+    out[b, OUT_SUCCESS] = r_succ
+    out[b, OUT_DISTANCE] = dist
+    out[b, OUT_IS_SUCCESS] = 1.0 if success else 0.0
 
 
 @njit(cache=True, _nrt=False)
@@ -93,17 +122,41 @@ def observe_reward(Y, target, act, pos_idx, vel_idx, track, lo, hi, par, obs, ou
             k += 1
             dist2 += delta * delta
             speed2 += Y[b, track, 1, a] * Y[b, track, 1, a]
-        a2 = 0.0
-        for j in range(act.shape[1]):
-            a2 += act[b, j] * act[b, j]
         dist = math.sqrt(dist2)
         success = dist < par[P_RADIUS] and speed2 < par[P_VMAX] * par[P_VMAX]
-        r_dist = -par[P_W_DIST] * dist
-        r_ctrl = -par[P_W_CTRL] * a2
-        r_succ = par[P_BONUS] if success else 0.0
-        out[b, OUT_REWARD] = r_dist + r_ctrl + r_succ
-        out[b, OUT_DIST] = r_dist
-        out[b, OUT_CTRL] = r_ctrl
-        out[b, OUT_SUCCESS] = r_succ
-        out[b, OUT_DISTANCE] = dist
-        out[b, OUT_IS_SUCCESS] = 1.0 if success else 0.0
+        write_reward(act, b, dist, success, par, out)
+
+
+@njit(cache=True, _nrt=False)
+def observe_hold(Y, target, act, task, stepped, track, lo, hi, par, obs, out):
+    """Observations and rewards of a hold task, every copy.
+
+    ``obs[b]`` = every position, every velocity, target, target - x_track (d-vectors, m and
+    m/s) and the hold fraction ``task[b, T_HOLD] / par[P_HOLD]``, clipped to [lo, hi] as
+    float32. After a step (``stepped``) the counter ``task[b, T_HOLD]`` counts one more step if
+    the tracked particle is within ``par[P_RADIUS]`` of the target, else restarts at 0; success
+    is a counter of at least ``par[P_HOLD]``. ``out[b]`` holds the reward terms (``OUT_*``).
+    """
+    B, n, _, d = Y.shape
+    for b in range(B):
+        k = 0
+        for s in range(2):
+            for i in range(n):
+                for a in range(d):
+                    obs[b, k] = np.float32(min(max(Y[b, i, s, a], lo[k]), hi[k]))
+                    k += 1
+        for a in range(d):
+            obs[b, k] = np.float32(min(max(target[b, a], lo[k]), hi[k]))
+            k += 1
+        dist2 = 0.0
+        for a in range(d):
+            delta = target[b, a] - Y[b, track, 0, a]
+            obs[b, k] = np.float32(min(max(delta, lo[k]), hi[k]))
+            k += 1
+            dist2 += delta * delta
+        dist = math.sqrt(dist2)
+        if stepped:
+            task[b, T_HOLD] = task[b, T_HOLD] + 1.0 if dist < par[P_RADIUS] else 0.0
+        held = task[b, T_HOLD]
+        obs[b, k] = np.float32(min(max(held / par[P_HOLD], lo[k]), hi[k]))
+        write_reward(act, b, dist, held >= par[P_HOLD], par, out)

@@ -2,8 +2,9 @@
 
 ``python -m particle_env.bench [--quick]`` prints env steps per second (medians over rounds in
 which every measurement runs once, in turn: see ``sim.bench.timing``) for
-a single env of each task, the native vector env at N = 1, 64, 256, 1024, the bare batched
-simulation it runs on, the vector env's overhead over it, Reacher-v5 (single and
+a single env of each task, the native ChainReach vector env at N = 1, 64, 256, 1024 and the
+ChainLift, RopeShape and ClothFold (picker tasks) ones at N = 64, 256, the bare batched
+simulation each runs on, the vector env's overhead over it, Reacher-v5 (single and
 ``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make`` time with a cold and a
 warm numba cache. Actions are drawn beforehand from a numpy Generator.
 """
@@ -25,6 +26,9 @@ import numpy as np
 from sim.bench.timing import interleaved, paired_ratio
 
 VECTOR_NS = (1, 64, 256, 1024)
+LIFT_NS = (64, 256)  # ChainLift-v0's vector env
+ROPE_NS = (64, 256)  # RopeShape-v0's vector env
+CLOTH_NS = (64, 256)  # ClothFold-v0's vector env (144 particles, implicit Euler: slow)
 MAKE_SNIPPET = """
 import time
 t = time.perf_counter()
@@ -124,6 +128,28 @@ def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
     return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
 
 
+def picker_vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
+                                                                   Callable[[], float]]:
+    """``vector_timers`` for a picker task: the vector env under random picker actions, and
+    the bare batched sim (the physics alone, no pickers) from the same start states."""
+    import gymnasium as gym
+
+    from sim.batch import BatchSystem
+
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    proto = venv.unwrapped.proto
+    batch = BatchSystem(proto.system, n)
+    batch.Y[...] = venv.unwrapped.batch.Y
+    acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
+    acts = acts.astype(np.float32)
+
+    def bare(k: int) -> None:
+        batch.advance_code(proto._h, proto.substeps, proto._code)
+
+    return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
+
+
 def reacher_timers(steps: int, calls: int) -> tuple[Callable[[], float],
                                                     Callable[[], float]] | None:
     """Timers of Reacher-v5, single and a sync vector of 64 (env steps per second), None
@@ -164,12 +190,26 @@ def main(argv: list[str] | None = None) -> int:
     env_steps = 4096 if args.quick else 8192  # per sample of a vector env
     chain = "particle_env/ChainReach-v0"
     timers: dict[object, Callable[[], float]] = {}
-    for env_id in particle_env.ENV_IDS:
+    lift = particle_env.CHAIN_LIFT_ID
+    rope = particle_env.ROPE_SHAPE_ID
+    for env_id in (*particle_env.ALL_ENV_IDS, rope):
         timers["single", env_id] = single_env_timer(env_id, steps)
     for n in VECTOR_NS:
         # about the same number of env steps (and seconds) per sample at every N
         calls = max(min(env_steps // n, steps // 5), 5)
         timers["vector", n], timers["bare", n] = vector_timers(chain, n, calls)
+    for n in LIFT_NS:
+        calls = max(min(env_steps // n, steps // 5), 5)
+        timers["vector", lift, n], timers["bare", lift, n] = vector_timers(lift, n, calls)
+    for n in ROPE_NS:
+        calls = max(min(env_steps // n, steps // 5), 5)
+        timers["vector", rope, n], timers["bare", rope, n] = picker_vector_timers(rope, n, calls)
+    cloth = particle_env.CLOTH_FOLD_ID
+    # a ClothFold step costs ~1,000x a ChainReach one: a few calls per sample
+    timers["single", cloth] = single_env_timer(cloth, 20 if args.quick else 50)
+    for n in CLOTH_NS:
+        timers["vector", cloth, n], timers["bare", cloth, n] = picker_vector_timers(
+            cloth, n, 2 if args.quick else 3)
     reacher = reacher_timers(steps // 4, 20)
     if reacher is not None:
         timers["reacher", 1], timers["reacher", 64] = reacher
@@ -179,12 +219,26 @@ def main(argv: list[str] | None = None) -> int:
         return statistics.median(rates[key])
 
     rows: list[tuple[str, str, str]] = []
-    for env_id in particle_env.ENV_IDS:
+    for env_id in (*particle_env.ALL_ENV_IDS, rope):
         rows.append((f"single {env_id.split('/')[1]}", f"{med(('single', env_id)):,.0f}", ""))
     for n in VECTOR_NS:
         overhead = paired_ratio(rates["bare", n], rates["vector", n]) - 1
         rows.append((f"vector ChainReach N={n}", f"{med(('vector', n)):,.0f}",
                      f"bare sim {med(('bare', n)):,.0f}/s, overhead {overhead:+.0%}"))
+    for n in LIFT_NS:
+        overhead = paired_ratio(rates["bare", lift, n], rates["vector", lift, n]) - 1
+        rows.append((f"vector ChainLift N={n}", f"{med(('vector', lift, n)):,.0f}",
+                     f"bare sim {med(('bare', lift, n)):,.0f}/s, overhead {overhead:+.0%}"))
+    for n in ROPE_NS:
+        overhead = paired_ratio(rates["bare", rope, n], rates["vector", rope, n]) - 1
+        rows.append((f"vector RopeShape N={n}", f"{med(('vector', rope, n)):,.0f}",
+                     f"bare sim (physics only) {med(('bare', rope, n)):,.0f}/s, overhead "
+                     f"{overhead:+.0%}"))
+    rows.append(("single ClothFold-v0", f"{med(('single', cloth)):,.0f}", "random actions"))
+    for n in CLOTH_NS:
+        rows.append((f"vector ClothFold N={n}", f"{med(('vector', cloth, n)):,.0f}",
+                     f"random actions; bare sim (physics only, cloth at rest) "
+                     f"{med(('bare', cloth, n)):,.0f}/s"))
     ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), 7)
     rows.append(("bare sim N=1024, prange", f"{par:,.0f}",
                  f"{threads} threads, back to back; serial {ser:,.0f}/s ({par / ser:.2f}x)"))
@@ -196,8 +250,16 @@ def main(argv: list[str] | None = None) -> int:
         vector = paired_ratio(rates["vector", 256], rates["reacher", 64])
         rows.append(("single Reacher-v5", f"{med(('reacher', 1)):,.0f}",
                      f"ChainReach single / Reacher = {single:.1f}x (target >= 3)"))
+        lift_ratio = paired_ratio(rates["vector", lift, 256], rates["reacher", 64])
         rows.append(("sync vector Reacher-v5 N=64", f"{med(('reacher', 64)):,.0f}",
-                     f"ChainReach N=256 / this = {vector:.1f}x (target >= 20)"))
+                     f"ChainReach N=256 / this = {vector:.1f}x, ChainLift N=256 / this = "
+                     f"{lift_ratio:.1f}x (target >= 20)"))
+        rope_ratio = paired_ratio(rates["vector", rope, 256], rates["reacher", 64])
+        rows.append(("  RopeShape N=256 / sync Reacher N=64", f"{rope_ratio:.1f}x",
+                     "(target >= 5)"))
+        cloth_ratio = paired_ratio(rates["vector", cloth, 256], rates["reacher", 64])
+        rows.append(("  ClothFold N=256 / sync Reacher N=64", f"{cloth_ratio:.2f}x",
+                     "(target >= 1)"))
     if args.quick:
         rows.append(("first make, cold / warm cache", "skipped", "(--quick)"))
     else:

@@ -9,9 +9,8 @@ import numpy as np
 
 import sim
 from sim import validate as ck
-from sim.kernels.layout import PL_KF, PP_M, PP_MINV, SP_KD, SP_KS
 
-from ._base import Check, ParticleEnv, Start, draw, uniform_param
+from ._base import Check, ParticleEnv, Start, uniform_param
 from .vector import ParticleVectorEnv
 
 
@@ -149,22 +148,7 @@ class ChainReachEnv(ParticleEnv):
         start = Start(x=x, v=np.zeros((n, d)), target=opts.get("target", target))
         if not (opts or self._randomise):
             return start
-        vals = {key: opts[key] if key in opts else draw(rng, rr)
-                for key, rr in self.ranges.items()}
-        if vals["mass"] != self.ranges["mass"][0]:
-            pp = self._scene0["pp"].copy()
-            pp[PP_M], pp[PP_MINV] = vals["mass"], 1.0 / vals["mass"]
-            start.pp = pp
-        if (vals["stiffness"], vals["damping"]) != (self.ranges["stiffness"][0],
-                                                    self.ranges["damping"][0]):
-            sp = self._scene0["sp_par"].copy()
-            sp[SP_KS], sp[SP_KD] = vals["stiffness"], vals["damping"]
-            start.sp_par = sp
-        if vals["friction"] != self.ranges["friction"][0]:
-            planes = self._scene0["planes"].copy()
-            planes[:, PL_KF] = vals["friction"]
-            start.planes = planes
-        return start
+        return self.chain_overrides(start, rng, opts)
 
 
 class ChainReachVectorEnv(ParticleVectorEnv):

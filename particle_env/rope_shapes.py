@@ -10,10 +10,11 @@ shell: the rope scene, the family of goal shapes and the shape metric.
   rope spacing long, so its arc length is exactly the rope's (to round-off) and the rope laid on
   it has every stretch spring at rest; centred near the origin, turned by a random angle,
   mirrored at random and shifted by a random offset. ``SHAPES`` names the family.
-- ``shape_distance`` is the metric, vectorised over copies: the mean distance (m) between rope
-  particles and the goal's corresponding points, taking the better of the two orderings of the
-  rope (a rope has no head). The reward is minus it; a copy succeeds when it is below
-  ``SUCCESS_THRESHOLD``.
+- ``shape_distance`` is the metric, a compiled loop over copies (``mean_distance`` per copy):
+  the mean distance (m) between rope particles and the goal's corresponding points, taking the
+  better of the two orderings of the rope (a rope has no head). The reward is minus it; a copy
+  succeeds when it is below ``SUCCESS_THRESHOLD``. ``observe_shape`` is the env's whole
+  observation and reward in one compiled loop, with the same per-copy metric.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import math
 from collections.abc import Iterable
 
 import numpy as np
+from numba import njit
 
 import sim
 from sim import validate as ck
@@ -194,20 +196,90 @@ def shape_distance(x: np.ndarray, goal: np.ndarray) -> np.ndarray:
     ``goal`` ``(B, n, 3)``, particle i against point i or against point n - 1 - i, whichever
     ordering is closer: ``(B,)``, 0 for the goal itself and for it reversed.
 
-    Every copy is computed on its own with the same operations, so a copy's value does not
-    depend on B (a single env and a vector env agree bitwise). Inputs are not checked (this runs
-    every step); they must be finite float arrays of those shapes.
+    Every copy is computed on its own by the same compiled loop (``mean_distance``, which the
+    env's observation kernel ``observe_shape`` runs too), so a copy's value does not depend on
+    B (a single env and a vector env agree bitwise). Inputs are not checked (this runs every
+    step); they must be finite float arrays of those shapes.
     """
-    n = x.shape[1]
-    fwd = _mean_distance(x, goal, n)
-    rev = _mean_distance(x, goal[:, ::-1], n)
-    return np.minimum(fwd, rev)
+    out = np.empty(x.shape[0])
+    _shape_distances(np.asarray(x, dtype=np.float64), np.asarray(goal, dtype=np.float64), out)
+    return out
 
 
-def _mean_distance(x: np.ndarray, g: np.ndarray, n: int) -> np.ndarray:
-    d = x - g  # (B, n, 3)
-    dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])
-    return dist.sum(axis=1) / n
+@njit(cache=True, _nrt=False)
+def _dist(x, g, i, j):
+    """|x[i] - g[j]| (m)."""
+    d0 = x[i, 0] - g[j, 0]
+    d1 = x[i, 1] - g[j, 1]
+    d2 = x[i, 2] - g[j, 2]
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@njit(cache=True, _nrt=False)
+def mean_distance(x, g):
+    """``shape_distance`` of one copy: rope particles ``x`` ``(n, 3)`` against goal points
+    ``g`` ``(n, 3)`` (m), the better of the two orderings.
+
+    The terms are added in pairs (i, n - 1 - i), from the ends inwards, so the result is the
+    same to the bit with ``x`` or ``g`` reversed or the two swapped (IEEE addition commutes).
+    """
+    n = x.shape[0]
+    fwd = 0.0
+    rev = 0.0
+    for i in range(n // 2):
+        j = n - 1 - i
+        fwd += _dist(x, g, i, i) + _dist(x, g, j, j)
+        rev += _dist(x, g, i, j) + _dist(x, g, j, i)
+    if n % 2:
+        h = n // 2
+        fwd += _dist(x, g, h, h)
+        rev += _dist(x, g, h, h)
+    return min(fwd / n, rev / n)
+
+
+@njit(cache=True, _nrt=False)
+def _shape_distances(x, goal, out):
+    for b in range(x.shape[0]):
+        out[b] = mean_distance(x[b], goal[b])
+
+
+@njit(cache=True, _nrt=False)
+def observe_shape(Y, task, goal, act, w, lo, hi, cols, obs, out):
+    """Observations and reward terms of ``RopeShape-v0``, per copy b, in one compiled loop.
+
+    ``Y`` ``(B, n, 2, 3)`` states; ``task`` ``(B, T)`` task states (pickers, then the goal
+    points); ``goal`` ``(B, n, 3)``, the goal points (a view into ``task``); ``act`` ``(B, A)``
+    clipped actions; ``w`` = (distance weight, control weight, success bonus, success
+    threshold (m)); ``lo``, ``hi`` ``(O,)`` observation bounds; ``cols`` the columns of
+    ``out`` (reward, reward_dist, reward_ctrl, reward_success, distance, is_success). Writes
+    ``obs`` ``(B, O)`` float32 = clip([positions, velocities, task state]) and ``out``.
+    """
+    B, n = Y.shape[0], Y.shape[1]
+    T = task.shape[1]
+    for b in range(B):
+        dist = mean_distance(Y[b, :, 0], goal[b])
+        a2 = 0.0
+        for k in range(act.shape[1]):
+            a2 += act[b, k] * act[b, k]
+        r_dist = -w[0] * dist
+        r_ctrl = -w[1] * a2
+        success = dist < w[3]
+        r_succ = w[2] if success else 0.0
+        out[b, cols[0]] = r_dist + r_ctrl + r_succ
+        out[b, cols[1]] = r_dist
+        out[b, cols[2]] = r_ctrl
+        out[b, cols[3]] = r_succ
+        out[b, cols[4]] = dist
+        out[b, cols[5]] = 1.0 if success else 0.0
+        j = 0
+        for s in range(2):
+            for i in range(n):
+                for a in range(3):
+                    obs[b, j] = min(max(Y[b, i, s, a], lo[j]), hi[j])
+                    j += 1
+        for k in range(T):
+            obs[b, j] = min(max(task[b, k], lo[j]), hi[j])
+            j += 1
 
 
 __all__ = [
@@ -222,6 +294,8 @@ __all__ = [
     "SUCCESS_THRESHOLD",
     "check_shapes",
     "goal_shape",
+    "mean_distance",
+    "observe_shape",
     "polyline",
     "rope_system",
     "sample_goal",

@@ -83,6 +83,7 @@ class ParticleVectorEnv(VectorEnv):
         self._out = np.zeros((N, kern.OUT_COLS))
         self._steps = np.zeros(N, dtype=np.int64)
         self._randomised = np.zeros(N, dtype=bool)
+        self._task = np.zeros((N, self.proto.task_state_size))  # per-copy task state
         self._prev_done = np.zeros(N, dtype=bool)
         self._rngs: list[np.random.Generator] | None = None
         self._options: dict[str, Any] = {}  # reset's options as check_options took them
@@ -97,12 +98,13 @@ class ParticleVectorEnv(VectorEnv):
     def _reset_copy(self, b: int) -> None:
         assert self._rngs is not None
         start = self.proto._sample(self._rngs[b], self._options)
-        self.proto.apply_start(self.batch, b, start, self._target, self._randomised)
+        self.proto.apply_start(self.batch, b, start, self._target, self._randomised,
+                               self._task)
         self._steps[b] = 0
         sl = slice(b, b + 1)
         self._act[sl] = 0.0
-        self.proto.observe(self.batch.Y[sl], self._target[sl], self._act[sl],
-                           self._obs[sl], self._out[sl])
+        self.proto.observe(self.batch.Y[sl], self._target[sl], self._act[sl], self._task[sl],
+                           self._obs[sl], self._out[sl], False)
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -136,15 +138,21 @@ class ParticleVectorEnv(VectorEnv):
         """Step every copy; returns (reward, terminated, truncated, diverged), all ``(N,)``."""
         if self._rngs is None:
             raise RuntimeError("call reset() before step()")
-        self.proto.write_action(actions, self.batch.ctrl, self._act)
+        self.apply_actions(actions)
         bad = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
         diverged = self.batch._status != 0 if bad else np.zeros(self.num_envs, dtype=bool)
-        self.proto.observe(self.batch.Y, self._target, self._act, self._obs, self._out)
+        self.proto.observe(self.batch.Y, self._target, self._act, self._task, self._obs,
+                           self._out, True)
         self._steps += 1
         reward = self._out[:, kern.OUT_REWARD].copy()
         terminated = self._out[:, kern.OUT_IS_SUCCESS] > 0.0
         truncated = (self._steps >= self.max_episode_steps) | diverged
         return reward, terminated, truncated, diverged
+
+    def apply_actions(self, actions: Any) -> None:
+        """Take the actions ``(N, A)`` before the physics step (``ParticleEnv.apply_action``
+        for the batch): by default checked, clipped and written into the control forces."""
+        self.proto.write_action(actions, self.batch.ctrl, self._act)
 
     def _infos(self, diverged: np.ndarray) -> dict[str, Any]:
         """Gymnasium vector infos: an ``(N,)`` array per key with its all-True ``_key`` mask."""
@@ -204,7 +212,7 @@ class ParticleVectorEnv(VectorEnv):
         """One ``(H, W, 3)`` uint8 frame per copy in "rgb_array" mode."""
         if self.render_mode is None:
             return None
-        return tuple(self.proto.render_copy(self.batch.Y[b], self._target[b])
+        return tuple(self.proto.render_copy(self.batch.Y[b], self._target[b], self._task[b])
                      for b in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -217,7 +225,7 @@ class ParticleVectorEnv(VectorEnv):
                            ("Y", "t", "ctrl", "pp", "g", "sp_par", "vort", "planes")},
                 "env": {name: getattr(self, name).copy() for name in
                         ("_target", "_act", "_obs", "_out", "_steps", "_prev_done",
-                         "_randomised")}}
+                         "_randomised", "_task")}}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         type(self).__init__(self, **state["kwargs"])

@@ -15,7 +15,7 @@ import particle_env
 from particle_env.sb3 import SB3VecEnv, make_sb3_vec_env
 from sim.kernels.layout import SP_KS
 
-IDS = particle_env.ENV_IDS
+IDS = particle_env.ALL_ENV_IDS
 N = 4
 LIMIT = 12  # a short time limit so that autoresets happen inside the test
 
@@ -40,7 +40,8 @@ def test_make_vec_returns_the_native_vector_env() -> None:
 CASES = [(IDS[0], {"target_radius": 0.3}),  # a large radius: successes happen too
          (IDS[1], {}),
          (IDS[1], {"dim": 3, "control": "all", "n_particles": 4, "friction": (0.2, 0.8)}),
-         (IDS[2], {"target_radius": 0.3, "field": (-2.5, -1.5)})]
+         (IDS[2], {"target_radius": 0.3, "field": (-2.5, -1.5)}),
+         (IDS[3], {"target_radius": 0.5, "hold_steps": 2, "friction": (0.2, 0.8)})]
 
 
 @pytest.mark.parametrize(("env_id", "kw"), CASES)
@@ -122,7 +123,7 @@ def test_vector_env_divergence_truncates_only_that_copy() -> None:
     assert np.isfinite(obs).all()
 
 
-@pytest.mark.parametrize("env_id", [IDS[0], IDS[2]])
+@pytest.mark.parametrize("env_id", [IDS[0], IDS[2], IDS[3]])
 def test_sb3_adapter_equals_dummy_vec_env(env_id: str) -> None:
     kw = {"target_radius": 0.3}
     ours = make_sb3_vec_env(env_id, N, seed=21, max_episode_steps=LIMIT, **kw)
