@@ -41,12 +41,15 @@ class PickerTaskEnv(ParticleEnv):
     particle_radius = 0.008
 
     def _setup_pickers(self, *, picker_speed: float, grip_radius: float,
-                       obs_low: np.ndarray, obs_high: np.ndarray) -> None:
-        """After ``_setup``: the pickers (``picker_speed`` m per step, ``grip_radius`` m, at
-        z >= 0), the action space ``(4 P,)`` and the observation space of bounds ``obs_low``
-        and ``obs_high`` (the task's own layout, written by its ``observe``)."""
+                       obs_low: np.ndarray, obs_high: np.ndarray,
+                       workspace: tuple[Any, Any] | None = None) -> None:
+        """After ``_setup``: the pickers (``picker_speed`` m per step, ``grip_radius`` m, kept
+        inside the ``workspace`` box ``(low, high)`` of 3-vectors (m) and at z >= 0), the action
+        space ``(4 P,)`` and the observation space of bounds ``obs_low`` and ``obs_high`` (the
+        task's own layout, written by its ``observe``; keep the workspace inside them, so that a
+        picker is never observed clipped)."""
         self._picker_kwargs = {"picker_speed": picker_speed, "grip_radius": grip_radius,
-                               "floor": 0.0}
+                               "floor": 0.0, "bounds": workspace}
         self._pickers = self.make_pickers(1)
         P = self.n_pickers
         self._picker_cols = ACTION_SIZE * P

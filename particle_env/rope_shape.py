@@ -37,7 +37,8 @@ class RopeShapeEnv(PickerTaskEnv):
     ## Action Space
     ``Box(-1, 1, (8,), float32)``: ``(dx, dy, dz, grip)`` per picker; the displacement is scaled
     by ``picker_speed`` (m per step), ``grip > 0`` grips the nearest particle within
-    ``grip_radius`` (or keeps holding), ``grip <= 0`` releases. Pickers stay above the floor.
+    ``grip_radius`` (or keeps holding), ``grip <= 0`` releases. Pickers stay in the workspace
+    [-0.6, 0.6]^2 x [0, 0.3] m (above the floor).
 
     ## Observation Space
     ``Box(float32)`` of shape ``(9 n + 8,)`` (224 for n = 24), clipped to finite bounds:
@@ -86,10 +87,13 @@ class RopeShapeEnv(PickerTaskEnv):
     > 0; substeps an integer >= 1. Anything else raises ``ValueError`` naming the argument.
 
     ## Version History
-    - v0: initial version.
+    - v0: initial version. The workspace box was added after the first PPO runs (0% success,
+      pickers flown out of the observed range), which it may make easier to learn.
     """
 
     default_max_episode_steps: ClassVar[int] = 300
+    #: the pickers' workspace (m): every start and goal lies within 0.6 m of the origin
+    workspace = ((-0.6, -0.6, 0.0), (0.6, 0.6, 0.3))
     option_checks: ClassVar[dict[str, Check]] = {
         "shape": lambda name, value: ck.one_of(name, value, rs.SHAPES)}
 
@@ -125,7 +129,7 @@ class RopeShapeEnv(PickerTaskEnv):
         self._weights = np.array([w[kern.P_W_DIST], w[kern.P_W_CTRL], w[kern.P_BONUS],
                                   w[kern.P_RADIUS]])
         self._setup_pickers(picker_speed=picker_speed, grip_radius=grip_radius, obs_low=low,
-                            obs_high=high)
+                            obs_high=high, workspace=self.workspace)
 
     # -- the task --------------------------------------------------------------------------
     def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:

@@ -316,3 +316,21 @@ def test_scripted_controller_solves_each_shape_and_random_policy_does_not(shape:
 def test_bad_arguments_are_refused(kw: dict, name: str) -> None:
     with pytest.raises(ValueError, match=rf"\b{name}\b.*must"):
         RopeShapeEnv(**kw)
+
+
+def test_pickers_stay_in_the_observed_workspace() -> None:
+    """Pickers flown with full actions for many steps stay inside the workspace box, which lies
+    inside the observation bounds: a picker is never observed clipped."""
+    import gymnasium as gym
+
+    env = gym.make("particle_env/RopeShape-v0").unwrapped
+    env.reset(seed=0)
+    lo, hi = (np.array(b) for b in env.workspace)
+    for sign in (1.0, -1.0):
+        for _ in range(60):
+            obs, *_ = env.step(np.array([sign, sign, sign, 0.0] * 2, dtype=np.float32))
+        pick = env.task_state[:8].reshape(2, 4)[:, :3]
+        assert (pick >= lo - 1e-12).all() and (pick <= hi + 1e-12).all()
+        n = env.n_particles
+        np.testing.assert_array_equal(obs[6 * n:6 * n + 8].reshape(2, 4)[:, :3],
+                                      pick.astype(np.float32))
