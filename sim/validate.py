@@ -33,6 +33,7 @@ MAX_STEPS = 2**53
 #: the least mass (kg) a particle may have: 1 / m must be finite (about 5.56e-309, subnormal)
 MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
 
+_F64 = np.dtype(np.float64)
 _REAL_KINDS = "iuf"  # NumPy dtype kinds taken as real numbers: signed, unsigned, float
 _KIND_NAMES = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes",
                "M": "datetimes", "m": "timedeltas", "V": "raw bytes"}
@@ -140,16 +141,17 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
     (by default finite, or a real number or inf); ``note`` follows the shape in a shape error.
     The result is always a copy: changing the caller's array later changes nothing here.
     """
-    arr = _real_array(name, value)
-    if shape is not None:
-        ok = arr.ndim == len(shape) and all(
-            s is None or s == a for s, a in zip(shape, arr.shape, strict=False))
-        if not ok:
-            raise ValueError(f"{name} must have shape {_shape_text(shape)}{note}, got "
-                             f"{arr.shape}")
-    with np.errstate(over="ignore", invalid="ignore"):  # 1e308 + 1e308 is no error here
-        total = float(arr.sum()) if arr.size else math.nan
-    if math.isfinite(total):  # one pass: every entry finite
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == shape:
+        arr = np.array(value, order="C")  # the common case: a float64 array of the very shape
+    else:
+        arr = _real_array(name, value)
+        if shape is not None:
+            ok = arr.ndim == len(shape) and all(
+                s is None or s == a for s, a in zip(shape, arr.shape, strict=False))
+            if not ok:
+                raise ValueError(f"{name} must have shape {_shape_text(shape)}{note}, got "
+                                 f"{arr.shape}")
+    if np.isfinite(arr).all():
         return arr
     if allowed is None:
         allowed = "a real number or inf" if allow_inf else "finite"
