@@ -1,12 +1,14 @@
 """Gymnasium environments on the ``sim`` particle simulator.
 
-Importing the package registers ``particle_env/ParticleReach-v0``, ``particle_env/ChainReach-v0``,
-``particle_env/VortexNav-v0`` (``ENV_IDS``) and ``particle_env/ChainLift-v0`` (``CHAIN_LIFT_ID``)
-for ``gymnasium.make`` and, with native batched vector envs, for
-``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``; ``ALL_ENV_IDS`` lists all
-four. ``particle_env/RopeShape-v0`` (``ROPE_SHAPE_ID``), a picker task, is registered alike but
-kept out of ``ALL_ENV_IDS`` (whose shared tests assume control-force actions), and so is
-``particle_env/ClothFold-v0`` (``CLOTH_FOLD_ID``).
+Importing the package registers the task suite for ``gymnasium.make`` and, with native batched
+vector envs, for ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``:
+
+- ``FORCE_ENV_IDS``: the tasks driven by control forces, ``particle_env/ParticleReach-v0``,
+  ``ChainReach-v0``, ``VortexNav-v0`` (the first three, ``ENV_IDS``) and ``ChainLift-v0``;
+- ``PICKER_ENV_IDS``: the manipulation tasks driven by pickers (``particle_env.pickers``),
+  ``particle_env/RopeShape-v0`` and ``ClothFold-v0``;
+- ``SUITE_IDS``: all of them.
+
 ``particle_env.sb3`` adapts a vector env for Stable-Baselines3.
 """
 
@@ -23,11 +25,13 @@ from .vortex_nav import VortexNavEnv, VortexNavVectorEnv
 
 ENV_IDS = ("particle_env/ParticleReach-v0", "particle_env/ChainReach-v0",
            "particle_env/VortexNav-v0")
-# ENV_IDS keeps its three entries for now: tests/test_env_inputs.py unpacks it into three names
+# ENV_IDS: the first three tasks, as before
 CHAIN_LIFT_ID = "particle_env/ChainLift-v0"
-ALL_ENV_IDS = (*ENV_IDS, CHAIN_LIFT_ID)
+FORCE_ENV_IDS = (*ENV_IDS, CHAIN_LIFT_ID)
 ROPE_SHAPE_ID = "particle_env/RopeShape-v0"
 CLOTH_FOLD_ID = "particle_env/ClothFold-v0"
+PICKER_ENV_IDS = (ROPE_SHAPE_ID, CLOTH_FOLD_ID)
+SUITE_IDS = (*FORCE_ENV_IDS, *PICKER_ENV_IDS)
 
 for _env_id, _module, _name in zip(
         ENV_IDS, ("particle_reach", "chain_reach", "vortex_nav"),
@@ -50,11 +54,13 @@ if CLOTH_FOLD_ID not in registry:
              max_episode_steps=ClothFoldEnv.default_max_episode_steps)
 
 __all__ = [
-    "ALL_ENV_IDS",
     "CHAIN_LIFT_ID",
     "CLOTH_FOLD_ID",
     "ENV_IDS",
+    "FORCE_ENV_IDS",
+    "PICKER_ENV_IDS",
     "ROPE_SHAPE_ID",
+    "SUITE_IDS",
     "ChainLiftEnv",
     "ChainLiftVectorEnv",
     "ChainReachEnv",

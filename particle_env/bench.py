@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     timers: dict[object, Callable[[], float]] = {}
     lift = particle_env.CHAIN_LIFT_ID
     rope = particle_env.ROPE_SHAPE_ID
-    for env_id in (*particle_env.ALL_ENV_IDS, rope):
+    for env_id in (*particle_env.FORCE_ENV_IDS, rope):
         timers["single", env_id] = single_env_timer(env_id, steps)
     for n in VECTOR_NS:
         # about the same number of env steps (and seconds) per sample at every N
@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         return statistics.median(rates[key])
 
     rows: list[tuple[str, str, str]] = []
-    for env_id in (*particle_env.ALL_ENV_IDS, rope):
+    for env_id in (*particle_env.FORCE_ENV_IDS, rope):
         rows.append((f"single {env_id.split('/')[1]}", f"{med(('single', env_id)):,.0f}", ""))
     for n in VECTOR_NS:
         overhead = paired_ratio(rates["bare", n], rates["vector", n]) - 1

@@ -181,10 +181,7 @@ class ClothFoldEnv(PickerTaskEnv):
         high = np.concatenate([np.full(3 * N, 1.0), np.full(3 * N, 10.0),
                                np.tile([hx, hy, hz, 1.0], P), np.ones(4), np.full(2, 1.0)])
         self._setup_pickers(picker_speed=picker_speed, grip_radius=grip_radius, obs_low=low,
-                            obs_high=high)
-        # the shell's pickers are bounded by the floor only; these also by the workspace box
-        self._picker_kwargs["bounds"] = self.workspace
-        self._pickers = self.make_pickers(1)
+                            obs_high=high, workspace=self.workspace)
         self._info_extra = np.zeros((1, 2))  # fixed_shift, height of the single env's copy
 
     # -- the task --------------------------------------------------------------------------

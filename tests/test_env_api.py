@@ -23,7 +23,7 @@ from particle_env import PhysicsDivergenceWarning
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
-IDS = particle_env.ALL_ENV_IDS
+IDS = particle_env.FORCE_ENV_IDS
 ROOT = Path(__file__).resolve().parents[1]
 
 

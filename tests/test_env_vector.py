@@ -15,7 +15,7 @@ import particle_env
 from particle_env.sb3 import SB3VecEnv, make_sb3_vec_env
 from sim.kernels.layout import SP_KS
 
-IDS = particle_env.ALL_ENV_IDS
+IDS = particle_env.FORCE_ENV_IDS
 N = 4
 LIMIT = 12  # a short time limit so that autoresets happen inside the test
 
