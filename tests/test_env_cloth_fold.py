@@ -11,6 +11,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_checks import assert_human_mode_runs, assert_seeded_runs_repeat, vector_matches_singles
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -51,11 +52,7 @@ def test_checkers_and_human_mode() -> None:
         check_env(gym.make(ID, render_mode="rgb_array").unwrapped)
         sb3_check_env(gym.make(ID), warn=True)
         check_env(gym.make(ID, n_side=4, **FAST).unwrapped)
-    pytest.importorskip("pygame")
-    env = gym.make(ID, render_mode="human")
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    assert_human_mode_runs(ID)
 
 
 def test_spaces_and_defaults() -> None:
@@ -133,34 +130,11 @@ def test_axis_and_side_options() -> None:
 def _vector_run(mode: gym.vector.AutoresetMode, steps: int = 70, limit: int = 40) -> None:
     """Scripted actions with noise, through successes, time limits and autoresets: the vector
     env equals single envs seeded alike, bitwise."""
-    n = 3
-    venv = gym.make_vec(ID, num_envs=n, vectorization_mode="vector_entry_point",
-                        max_episode_steps=limit, autoreset_mode=mode, **FAST).unwrapped
-    singles = [gym.make(ID, max_episode_steps=limit, **FAST) for _ in range(n)]
-    obs, _ = venv.reset(seed=40)
-    for i, env in enumerate(singles):
-        assert np.array_equal(obs[i], env.reset(seed=40 + i)[0])
-    noise = np.random.default_rng(0).normal(scale=0.1, size=(steps, n, 8))
-    done = np.zeros(n, dtype=bool)
-    ends = 0
-    same = mode == gym.vector.AutoresetMode.SAME_STEP
-    for k in range(steps):
-        a = (SCRIPTED(obs) + noise[k]).astype(np.float32)
-        obs, rew, term, trunc, info = venv.step(a)
-        for i, env in enumerate(singles):
-            if done[i] and not same:
-                o, r, te, tr = env.reset()[0], 0.0, False, False
-            else:
-                o, r, te, tr, inf = env.step(a[i])
-                assert inf["is_success"] == info["is_success"][i]
-                if same and (te or tr):
-                    assert np.array_equal(info["final_obs"][i], o)
-                    o = env.reset()[0]
-            assert np.array_equal(o, obs[i]) and r == rew[i] and (te, tr) == (term[i], trunc[i])
-            assert np.array_equal(env.unwrapped.task_state, venv._task[i])
-        done = term | trunc
-        ends += int(done.sum())
-    assert ends >= n
+    noise = np.random.default_rng(0).normal(scale=0.1, size=(steps, 3, 8))
+    ends = vector_matches_singles(
+        ID, lambda obs, k: (SCRIPTED(obs) + noise[k]).astype(np.float32), n=3, steps=steps,
+        limit=limit, mode=mode, kwargs=FAST)
+    assert ends["success"] + ends["limit"] >= 3
 
 
 def test_vector_env_equals_single_envs_next_step() -> None:
@@ -187,19 +161,7 @@ def test_vector_env_equals_single_envs_with_the_default_integrator() -> None:
 
 
 def test_seeded_runs_repeat() -> None:
-    def run(seed: int) -> list[np.ndarray]:
-        env = gym.make(ID, **FAST)
-        obs, _ = env.reset(seed=seed)
-        env.action_space.seed(seed)
-        out = [obs]
-        for _ in range(15):
-            obs, r, te, tr, _ = env.step(env.action_space.sample())
-            out += [obs, np.array([r, te, tr])]
-        return out
-
-    a, b = run(3), run(3)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert not np.array_equal(a[0], run(4)[0])
+    assert_seeded_runs_repeat(ID, 15, FAST)
 
 
 def test_pickle_mid_grip_continues_identically() -> None:

@@ -8,10 +8,12 @@ from __future__ import annotations
 import os
 import pickle
 import warnings
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_checks import assert_human_mode_runs, assert_seeded_runs_repeat, vector_matches_singles
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -44,11 +46,7 @@ def test_checkers_and_human_mode() -> None:
         check_env(gym.make(ID, render_mode="rgb_array").unwrapped)
         sb3_check_env(gym.make(ID), warn=True)
         check_env(gym.make(ID, n_particles=5, shapes=("U",)).unwrapped)
-    pytest.importorskip("pygame")
-    env = gym.make(ID, render_mode="human")
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
-    env.close()
+    assert_human_mode_runs(ID)
 
 
 def test_spaces_and_start() -> None:
@@ -76,37 +74,18 @@ def _vector_run(autoreset_mode: gym.vector.AutoresetMode, steps: int = 100,
     """The vector env, driven by the scripted controller (copies 0-2) and random actions
     (copy 3) through successes, time limits and autoresets, equals single envs seeded alike,
     task states and grips included."""
-    n = 4
-    venv = gym.make_vec(ID, num_envs=n, vectorization_mode="vector_entry_point",
-                        max_episode_steps=limit, autoreset_mode=autoreset_mode).unwrapped
-    singles = [gym.make(ID, max_episode_steps=limit) for _ in range(n)]
-    obs, _ = venv.reset(seed=40)
-    for i, env in enumerate(singles):
-        assert np.array_equal(obs[i], env.reset(seed=40 + i)[0])
     rand = np.random.default_rng(0).uniform(-1.5, 1.5, size=(steps, 8))
-    done = np.zeros(n, dtype=bool)
-    ends = {"success": 0, "limit": 0}
-    same = autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
-    for k in range(steps):
+
+    def policy(obs: np.ndarray, k: int) -> np.ndarray:
         a = SCRIPTED(obs)
         a[3] = rand[k]
-        obs, rew, term, trunc, info = venv.step(a)
-        for i, env in enumerate(singles):
-            if done[i] and not same:
-                o, r, te, tr = env.reset()[0], 0.0, False, False
-            else:
-                o, r, te, tr, inf = env.step(a[i])
-                assert inf["is_success"] == info["is_success"][i]
-                assert inf["distance"] == info["distance"][i]
-                if same and (te or tr):
-                    assert np.array_equal(info["final_obs"][i], o)
-                    o = env.reset()[0]
-            assert np.array_equal(o, obs[i]) and r == rew[i] and (te, tr) == (term[i], trunc[i])
-            assert np.array_equal(env.unwrapped.task_state, venv._task[i])
-            assert np.array_equal(env.unwrapped._pickers.held[0], venv.pickers.held[i])
-        done = term | trunc
-        ends["success"] += int(term.sum())
-        ends["limit"] += int(trunc.sum())
+        return a
+
+    def same_grips(env: gym.Env, venv: Any, i: int) -> None:
+        assert np.array_equal(env.unwrapped._pickers.held[0], venv.pickers.held[i])
+
+    ends = vector_matches_singles(ID, policy, n=4, steps=steps, limit=limit,
+                                  mode=autoreset_mode, extra=same_grips)
     assert ends["success"] >= 2 and ends["limit"] >= 1
 
 
@@ -119,19 +98,7 @@ def test_vector_env_same_step_autoreset() -> None:
 
 
 def test_seeded_runs_repeat() -> None:
-    def run(seed: int) -> list[np.ndarray]:
-        env = gym.make(ID)
-        obs, _ = env.reset(seed=seed)
-        env.action_space.seed(seed)
-        out = [obs]
-        for _ in range(30):
-            obs, r, te, tr, _ = env.step(env.action_space.sample())
-            out += [obs, np.array([r, te, tr])]
-        return out
-
-    a, b = run(3), run(3)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert not np.array_equal(a[0], run(4)[0])
+    assert_seeded_runs_repeat(ID, 30)
 
 
 def _gripping(obs: np.ndarray) -> np.ndarray:
