@@ -26,7 +26,7 @@ from sim import validate as ck
 from sim.kernels.layout import PP_M
 
 from ._base import _FLOATS, ParticleEnv
-from ._render import HEAD, PARTICLE, SPRING, TARGET, Canvas
+from ._render import HEAD, PARTICLE, SPRING, Canvas
 from .pickers import ACTION_SIZE, Pickers
 from .vector import ParticleVectorEnv
 
@@ -178,4 +178,4 @@ class PickerVectorEnv(ParticleVectorEnv):
         self.pickers = state["pickers"]
 
 
-__all__ = ["PICKER", "TARGET", "PickerTaskEnv", "PickerVectorEnv"]
+__all__ = ["PICKER", "PickerTaskEnv", "PickerVectorEnv"]
