@@ -23,7 +23,6 @@ import numpy as np
 from gymnasium import spaces
 
 from sim import validate as ck
-from sim.kernels.layout import PP_M
 
 from ._base import _FLOATS, ParticleEnv
 from ._render import HEAD, PARTICLE, SPRING, Canvas
@@ -80,9 +79,7 @@ class PickerTaskEnv(ParticleEnv):
                 and action.dtype in _FLOATS):
             action = ck.as_array("action", action, self._act_shape,
                                  note=" ((dx, dy, dz, grip) per picker)")
-        elif not np.isfinite(action).all():
-            raise ValueError(f"action must be finite, got {action!r}; the environment state "
-                             "is unchanged")
+        # Pickers.apply refuses a NaN or infinite action before it changes anything
         self._act[...] = self._pickers.apply(action[None], self._batch, self.dt)
         self._task[:, :self._picker_cols] = self._pickers.observation()
 
@@ -145,7 +142,7 @@ class PickerTaskEnv(ParticleEnv):
         self._pickers = state["pickers"]
         # the base class restores the batch's particle parameters, not the ParticleSystem's
         # own masses: without this ``system.m`` would not show the held (pinned) particles
-        self.system.set_mass(np.arange(self.system.n), self._batch.pp[0, PP_M])
+        self.system.set_mass(np.arange(self.system.n), self._batch.m[0])
 
 
 class PickerVectorEnv(ParticleVectorEnv):

@@ -49,7 +49,6 @@ from numpy.typing import ArrayLike
 
 from sim import validate as ck
 from sim.batch import BatchSystem
-from sim.kernels.layout import PP_M
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
@@ -295,7 +294,7 @@ class Pickers:
         """Step 2 of ``apply``: assign particles to the pickers in ``wants`` ``(B, P)`` (which
         hold nothing); returns the (copy, picker) pairs that gripped, ``(k,)`` int64 each."""
         new_b, new_p = self._new_b, self._new_p
-        k = grip_nearest(wants, batch.x, batch.pp[:, PP_M], self.position, self.grip_radius,
+        k = grip_nearest(wants, batch.x, batch.m, self.position, self.grip_radius,
                          self.held, self.held_mass, new_b, new_p)
         return new_b[:k], new_p[:k]
 
