@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from . import aligned
 from . import scene_params as sp
 from . import validate as ck
-from .forces import MagneticField
+from .forces import MagneticField, Tornado
 from .kernels import batch as kbatch
 from .kernels.layout import PP_M, PP_QB
 from .system import (
@@ -233,8 +233,10 @@ class BatchSystem:
         copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
         row, f_idx = sp.vortex_index(list(self.template.forces), k)
         cls = type(self.template.forces[f_idx])
-        bases = [cls.from_row(self.vort[c, row], self.dim) for c in copies]
-        _, rows = sp.vortex_rows(bases, self.dim, self.template.x, changes)
+        rows = sp.vortex_columns(self.vort[copies, row], self.dim, cls is Tornado, changes)
+        if rows is None:  # a change of axis, tightness or core: through the constructor
+            bases = [cls.from_row(self.vort[c, row], self.dim) for c in copies]
+            _, rows = sp.vortex_rows(bases, self.dim, self.template.x, changes)
         self.vort[copies, row] = rows
 
     def set_magnetic_field(self, b: ArrayLike, B: ArrayLike) -> None:

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from . import validate as ck
 from .forces import DampedSprings, Force, MagneticField, Vortex
-from .kernels.layout import SP_KD, SP_KS, SP_REST
+from .kernels.layout import SP_KD, SP_KS, SP_REST, VX_AXIS, VX_C, VX_MAG, VX_PULL
 
 
 def spring_owners(forces: list[Force]) -> list[tuple[int, int, int]]:
@@ -81,6 +81,40 @@ def vortex_rows(bases: list[Vortex], d: int, x: np.ndarray,
     return new, np.stack([v.row(d) for v in new])
 
 
+#: the vortex parameters ``vortex_columns`` writes for a whole batch at once
+FAST_VORTEX_KEYS = ("center", "magnitude", "pull")
+
+
+def vortex_columns(rows: np.ndarray, d: int, tornado: bool,
+                   changes: dict[str, object]) -> np.ndarray | None:
+    """The packed rows ``rows`` ``(count, VX_COLS)`` of ``count`` copies' vortex with new
+    ``center`` (m), ``magnitude`` and, for a Tornado, ``pull``, each one value for all copies
+    or one per copy along a leading axis, written column by column with no object per copy
+    (a steered tornado's every step). Returns ``None`` where this path does not apply (other
+    parameters, or values of another shape): ``vortex_rows`` then takes the change, and its
+    constructor checks say what is wrong."""
+    count = rows.shape[0]
+    keys = FAST_VORTEX_KEYS if tornado else FAST_VORTEX_KEYS[:2]
+    if not changes or any(key not in keys for key in changes):
+        return None
+    values = {}
+    for key, value in changes.items():
+        arr = ck.as_array(key, value)  # real and finite, or a ValueError naming the key
+        one = (d,) if key == "center" else ()
+        if arr.shape != one and not (count > 1 and arr.shape == (count, *one)):
+            return None
+        values[key] = arr
+    new = rows.copy()
+    if "center" in values:
+        new[:, VX_C:VX_C + d] = values["center"]
+    if "magnitude" in values:  # in 2-D the axis is +-z and its sign goes into the magnitude
+        sense = 1.0 if d == 3 else np.sign(new[:, VX_AXIS + 2])
+        new[:, VX_MAG] = values["magnitude"] * sense
+    if "pull" in values:
+        new[:, VX_PULL] = values["pull"]
+    return new
+
+
 def _row_value(key: str, value: object, r: int, count: int) -> object:
     """Row ``r``'s value of a per-copy parameter: the value itself, or its r-th entry when it
     has a leading axis of ``count`` entries beyond the parameter's own shape."""
@@ -115,15 +149,22 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
     if per_copy and B_arr.shape[0] != count:
         raise ValueError(f"B must be one field for every copy or one per copy ({count}), got "
                          f"shape {B_arr.shape}")
-    values = B_arr if per_copy else np.broadcast_to(B_arr, (count, *B_arr.shape))
     q = ck.per_item("q", field.q, n)
-    rows = np.empty((count, 3, n))
-    first: MagneticField | None = None
-    for r in range(count):
-        new = MagneticField(values[r], q)
-        new.bind(x)
-        rows[r] = new.B[:, None] * q[None, :]
-        first = first or new
-    assert first is not None
+    first = MagneticField(B_arr[0] if per_copy else B_arr, q)
+    first.bind(x)  # the constructor's checks, for a field shared by every copy
+    if not per_copy:
+        return first, np.broadcast_to(first.B[:, None] * q[None, :], (count, 3, n))
+    # one field per copy, checked as MagneticField(B[r], q).bind(x) would, without the objects
+    fields = np.zeros((count, 3))
+    if d == 2:
+        fields[:, 2] = B_arr
+    else:
+        fields[:] = B_arr
+    with np.errstate(over="ignore", invalid="ignore"):
+        rows = fields[:, :, None] * q[None, None, :]
+    if not np.isfinite(rows).all():
+        big = float(np.abs(B_arr).max())
+        raise ValueError(f"q * B must be finite in float64 (|q B| <= 1.8e308 C T), got B up "
+                         f"to {big:g} T and q up to {float(np.abs(q).max()):g}")
     return first, rows
 

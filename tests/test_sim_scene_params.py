@@ -115,6 +115,44 @@ def test_batch_copies_take_their_own_parameters_and_match_single_systems() -> No
         np.testing.assert_array_equal(batch.Y[b], ps.state_view)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_whole_batch_changes_write_what_the_constructors_would(d: int) -> None:
+    """A steered tornado's centre, magnitude and pull, or a field per copy, are written for the
+    whole batch at once, column by column: bitwise the rows a freshly built scene packs."""
+    rng = np.random.default_rng(d)
+    num = 5
+    centers = rng.normal(size=(num, d))
+    mags, pulls = rng.normal(size=num), rng.normal(size=num)
+    fields = rng.normal(size=(num,) if d == 2 else (num, 3))
+    axis = (0.0, 0.0, -1.0) if d == 2 else (0.6, 0.0, 0.8)  # a 2-D swirl clockwise (sign)
+    x = rng.normal(size=(4, d))
+    q = np.array([1.5, -0.5, 2.0, 0.3])  # charges (C)
+
+    def scene(center: np.ndarray, mag: float, pull: float, B: object) -> sim.ParticleSystem:
+        ps = sim.ParticleSystem(x)
+        vortex = (sim.Vortex(center, mag, axis=axis) if d == 2
+                  else sim.Tornado(center, mag, pull, axis=axis))
+        return ps.add(vortex, sim.MagneticField(B, q))
+
+    batch = BatchSystem(scene(np.zeros(d), 1.0, -1.0, fields[0] * 0.0), num)
+    copies = np.arange(num)
+    if d == 2:
+        batch.set_vortex(copies, 0, center=centers, magnitude=mags)
+    else:
+        batch.set_vortex(copies, 0, center=centers, magnitude=mags, pull=pulls)
+    batch.set_magnetic_field(copies, fields)
+    for b in range(num):
+        fresh = scene(centers[b], mags[b], pulls[b] if d == 3 else 0.0, fields[b]).packed()
+        np.testing.assert_array_equal(batch.vort[b], fresh.vort)
+        np.testing.assert_array_equal(batch.pp[b], fresh.pp)
+    batch.set_vortex(copies, 0, center=centers[0], magnitude=2.0)  # one value for all
+    assert (batch.vort[:, 0, :d] == centers[0]).all()
+    with pytest.raises(ValueError, match=r"magnitude must be finite, got NaN at index 2"):
+        batch.set_vortex(copies, 0, magnitude=np.where(copies == 2, np.nan, 1.0))
+    with pytest.raises(ValueError, match=r"q \* B must be finite"):
+        batch.set_magnetic_field(copies, np.full_like(fields, 1e308))  # q B beyond float64
+
+
 def test_changing_parameters_compiles_nothing_new() -> None:
     ps = hanging()
     ps.add(sim.MagneticField(0.5))
@@ -127,6 +165,7 @@ def test_changing_parameters_compiles_nothing_new() -> None:
         ps.set_magnetic_field(0.1 * k)
         batch.set_springs([0, 1], [0, 0], rest=1.0 + 0.1 * k)
         batch.set_magnetic_field(1, 0.2 * k)
+        batch.set_magnetic_field([0, 1], [0.3 * k, -0.1 * k])
         ps.run(0.01, 1e-3)
         batch.advance(1e-3, 10, "rk4")
     assert (len(kint.advance.signatures), len(kbatch.advance_batch.signatures)) == before
