@@ -128,6 +128,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     #: float64 entries of per-copy task state (see the module docstring); 0: none. Set on the
     #: class, or in ``__init__`` before ``_setup`` when it depends on the arguments
     task_state_size: int = 0
+    #: names of extra per-copy numbers reported in ``info`` (single and vector env alike): the
+    #: task's ``observe`` writes entry j into column ``kern.OUT_COLS + j`` of ``out``
+    info_keys: ClassVar[tuple[str, ...]] = ()
     particle_radius: float = 0.04  # drawn radius (m)
 
     system: sim.ParticleSystem
@@ -190,7 +193,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._randomised = np.zeros(1, dtype=bool)
         self._act = np.zeros((1, n_act))
         self._obs = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
-        self._out = np.zeros((1, kern.OUT_COLS))
+        self._out = np.zeros((1, kern.OUT_COLS + len(self.info_keys)))
         self._task = np.zeros((1, self.task_state_size))
         #: ``observe`` of the single env after a step, its arguments bound (no Python frame)
         self._observe_step: Callable[[], Any] = functools.partial(
@@ -284,7 +287,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, task: np.ndarray,
                 obs: np.ndarray, out: np.ndarray, stepped: bool) -> None:
-        """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS)`` of the
+        """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS + len(info_keys))`` of the
         states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m), clipped actions ``(B, A)`` and
         task states ``task`` ``(B, task_state_size)``. ``stepped``: called after a physics step
         (a task updates its state then) rather than at a reset. A task overriding this also
@@ -346,12 +349,13 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self.apply_action(action)
         diverged = self._batch.advance_code(self._h, self.substeps, self._code) > 0
         self._observe_step()
-        reward, r_dist, r_ctrl, r_succ, dist, succ = self._out[0].tolist()
+        reward, r_dist, r_ctrl, r_succ, dist, succ, *extra = self._out[0].tolist()
         if diverged:
             warnings.warn(self.divergence_message(self._batch.pp[0], self._batch.sp_par[0]),
                           PhysicsDivergenceWarning, stacklevel=2)
         info = {"reward_dist": r_dist, "reward_ctrl": r_ctrl, "reward_success": r_succ,
-                "distance": dist, "is_success": succ > 0.0, "diverged": diverged}
+                "distance": dist, "is_success": succ > 0.0, "diverged": diverged,
+                **dict(zip(self.info_keys, extra, strict=True))}
         if self.render_mode == "human":
             self.render()
         return self._obs[0].copy(), reward, succ > 0.0, diverged, info

@@ -135,6 +135,7 @@ class ClothFoldEnv(PickerTaskEnv):
     """
 
     default_max_episode_steps: ClassVar[int] = 100
+    info_keys: ClassVar[tuple[str, ...]] = ("fixed_shift", "height")
     option_checks: ClassVar[dict[str, Check]] = {"axis": _axis, "side": _side}
     particle_radius = 0.006
     #: the pickers' workspace (m)
@@ -182,7 +183,6 @@ class ClothFoldEnv(PickerTaskEnv):
                                np.tile([hx, hy, hz, 1.0], P), np.ones(4), np.full(2, 1.0)])
         self._setup_pickers(picker_speed=picker_speed, grip_radius=grip_radius, obs_low=low,
                             obs_high=high, workspace=self.workspace)
-        self._info_extra = np.zeros((1, 2))  # fixed_shift, height of the single env's copy
 
     # -- the task --------------------------------------------------------------------------
     def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
@@ -234,19 +234,14 @@ class ClothFoldEnv(PickerTaskEnv):
         out[:, kern.OUT_REWARD] = r_dist + r_ctrl + r_succ
         out[:, kern.OUT_DISTANCE] = dist
         out[:, kern.OUT_IS_SUCCESS] = success
-        if B == 1:
-            self._info_extra[0] = shift[0], height[0]
+        out[:, kern.OUT_COLS] = shift
+        out[:, kern.OUT_COLS + 1] = height
         onehot = np.zeros((B, 4))
         onehot[np.arange(B), task[:, self._pcols].astype(np.int64)] = 1.0
         raw = np.concatenate([Y[:, :, 0].reshape(B, -1), Y[:, :, 1].reshape(B, -1),
                               task[:, :self._pcols], onehot, task[:, self._pcols + 1:]], axis=1)
         np.clip(raw, self._obs_lo, self._obs_hi, out=raw)
         obs[...] = raw
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = super().step(action)
-        info["fixed_shift"], info["height"] = self._info_extra[0].tolist()
-        return obs, reward, terminated, truncated, info
 
     # -- rendering -------------------------------------------------------------------------
     def draw_goal(self, canvas: Canvas, task: np.ndarray) -> None:

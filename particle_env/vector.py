@@ -80,7 +80,7 @@ class ParticleVectorEnv(VectorEnv):
         self._target = np.zeros((N, self.proto.system.dim))
         self._act = np.zeros((N, self.single_action_space.shape[0]))
         self._obs = np.zeros((N, self.single_observation_space.shape[0]), dtype=np.float32)
-        self._out = np.zeros((N, kern.OUT_COLS))
+        self._out = np.zeros((N, kern.OUT_COLS + len(self.proto.info_keys)))
         self._steps = np.zeros(N, dtype=np.int64)
         self._randomised = np.zeros(N, dtype=bool)
         self._task = np.zeros((N, self.proto.task_state_size))  # per-copy task state
@@ -158,12 +158,16 @@ class ParticleVectorEnv(VectorEnv):
         """Gymnasium vector infos: an ``(N,)`` array per key with its all-True ``_key`` mask."""
         out = self._out
         mask = self._true.copy()
+        extra: dict[str, np.ndarray] = {}
+        for j, key in enumerate(self.proto.info_keys):
+            extra[key] = out[:, kern.OUT_COLS + j].copy()
+            extra[f"_{key}"] = mask
         return {"reward_dist": out[:, kern.OUT_DIST].copy(), "_reward_dist": mask,
                 "reward_ctrl": out[:, kern.OUT_CTRL].copy(), "_reward_ctrl": mask,
                 "reward_success": out[:, kern.OUT_SUCCESS].copy(), "_reward_success": mask,
                 "distance": out[:, kern.OUT_DISTANCE].copy(), "_distance": mask,
                 "is_success": out[:, kern.OUT_IS_SUCCESS] > 0.0, "_is_success": mask,
-                "diverged": diverged, "_diverged": mask}
+                "diverged": diverged, "_diverged": mask, **extra}
 
     def _warn(self, diverged: np.ndarray) -> None:
         if diverged.any():

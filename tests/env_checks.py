@@ -43,6 +43,8 @@ def vector_matches_singles(env_id: str, policy: Policy, *, n: int, steps: int, l
                 o, r, te, tr, inf = env.step(a[i])
                 assert inf["is_success"] == info["is_success"][i]
                 assert inf["distance"] == info["distance"][i]
+                for key in env.unwrapped.info_keys:  # the task's own info, bitwise too
+                    assert inf[key] == info[key][i]
                 if same and (te or tr):
                     assert np.array_equal(info["final_obs"][i], o)
                     o = env.reset()[0]
