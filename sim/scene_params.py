@@ -140,9 +140,10 @@ def magnetic_force(forces: list[Force]) -> int:
 
 
 def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
-                  count: int) -> tuple[MagneticField, np.ndarray]:
+                  count: int) -> tuple[MagneticField | None, np.ndarray]:
     """The new field (B in T; 2-D: a scalar, 3-D: a 3-vector; or one per copy along a leading
-    axis of ``count``) and the packed q B rows ``(count, 3, n)``."""
+    axis of ``count``) and the packed q B rows ``(count, 3, n)``; the field is ``None`` for
+    several fields, one per copy (a batch keeps no field objects per copy)."""
     d = x.shape[1]
     B_arr = ck.as_array("B", B)
     per_copy = B_arr.ndim == (1 if d == 2 else 2)
@@ -150,9 +151,9 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
         raise ValueError(f"B must be one field for every copy or one per copy ({count}), got "
                          f"shape {B_arr.shape}")
     q = ck.per_item("q", field.q, n)
-    first = MagneticField(B_arr[0] if per_copy else B_arr, q)
-    first.bind(x)  # the constructor's checks, for a field shared by every copy
-    if not per_copy:
+    if not per_copy or count == 1:
+        first = MagneticField(B_arr[0] if per_copy else B_arr, q)
+        first.bind(x)  # the constructor's checks
         return first, np.broadcast_to(first.B[:, None] * q[None, :], (count, 3, n))
     # one field per copy, checked as MagneticField(B[r], q).bind(x) would, without the objects
     fields = np.zeros((count, 3))
@@ -166,5 +167,5 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
         big = float(np.abs(B_arr).max())
         raise ValueError(f"q * B must be finite in float64 (|q B| <= 1.8e308 C T), got B up "
                          f"to {big:g} T and q up to {float(np.abs(q).max()):g}")
-    return first, rows
+    return None, rows
 

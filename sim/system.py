@@ -371,6 +371,7 @@ class ParticleSystem:
         field = self._forces[f_idx]
         assert isinstance(field, MagneticField)
         new, rows = sp.magnetic_rows(field, B, self.x, self.n, 1)
+        assert new is not None  # one copy: the field object comes back
         self._forces[f_idx] = new
         scene.pp[PP_QB:PP_QB + 3] = rows[0]
 
