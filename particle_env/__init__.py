@@ -7,6 +7,9 @@ vector envs, for ``gymnasium.make_vec(..., vectorization_mode="vector_entry_poin
   ``ChainReach-v0``, ``VortexNav-v0`` (the first three, ``ENV_IDS``) and ``ChainLift-v0``;
 - ``PICKER_ENV_IDS``: the manipulation tasks driven by pickers (``particle_env.pickers``),
   ``particle_env/RopeShape-v0`` and ``ClothFold-v0``;
+- ``FIELD_ENV_IDS``: the tasks controlled through the scene itself (``particle_env.actuated``):
+  ``particle_env/TornadoHerd-v0`` (move a tornado), ``MagnetSteer-v0`` (turn a magnetic
+  field) and ``SoftWalker-v0`` (set spring muscles' rest lengths);
 - ``SUITE_IDS``: all of them.
 
 ``particle_env.sb3`` adapts a vector env for Stable-Baselines3.
@@ -18,8 +21,10 @@ from ._base import ParticleEnv, PhysicsDivergenceWarning
 from .chain_lift import ChainLiftEnv, ChainLiftVectorEnv
 from .chain_reach import ChainReachEnv, ChainReachVectorEnv
 from .cloth_fold import ClothFoldEnv, ClothFoldVectorEnv
+from .magnet_steer import MagnetSteerEnv, MagnetSteerVectorEnv
 from .particle_reach import ParticleReachEnv, ParticleReachVectorEnv
 from .rope_shape import RopeShapeEnv, RopeShapeVectorEnv
+from .soft_walker import SoftWalkerEnv, SoftWalkerVectorEnv
 from .vector import ParticleVectorEnv
 from .vortex_nav import VortexNavEnv, VortexNavVectorEnv
 
@@ -31,7 +36,11 @@ FORCE_ENV_IDS = (*ENV_IDS, CHAIN_LIFT_ID)
 ROPE_SHAPE_ID = "particle_env/RopeShape-v0"
 CLOTH_FOLD_ID = "particle_env/ClothFold-v0"
 PICKER_ENV_IDS = (ROPE_SHAPE_ID, CLOTH_FOLD_ID)
-SUITE_IDS = (*FORCE_ENV_IDS, *PICKER_ENV_IDS)
+TORNADO_HERD_ID = "particle_env/TornadoHerd-v0"
+MAGNET_STEER_ID = "particle_env/MagnetSteer-v0"
+SOFT_WALKER_ID = "particle_env/SoftWalker-v0"
+FIELD_ENV_IDS = (TORNADO_HERD_ID, MAGNET_STEER_ID, SOFT_WALKER_ID)
+SUITE_IDS = (*FORCE_ENV_IDS, *PICKER_ENV_IDS, *FIELD_ENV_IDS)
 
 for _env_id, _module, _name in zip(
         ENV_IDS, ("particle_reach", "chain_reach", "vortex_nav"),
@@ -52,21 +61,34 @@ if CLOTH_FOLD_ID not in registry:
     register(id=CLOTH_FOLD_ID, entry_point="particle_env.cloth_fold:ClothFoldEnv",
              vector_entry_point="particle_env.cloth_fold:ClothFoldVectorEnv",
              max_episode_steps=ClothFoldEnv.default_max_episode_steps)
+for _env_id, _cls, _module in ((MAGNET_STEER_ID, MagnetSteerEnv, "magnet_steer"),
+                               (SOFT_WALKER_ID, SoftWalkerEnv, "soft_walker")):
+    if _env_id not in registry:
+        _name = _cls.__name__
+        register(id=_env_id, entry_point=f"particle_env.{_module}:{_name}",
+                 vector_entry_point=f"particle_env.{_module}:{_name.removesuffix('Env')}VectorEnv",
+                 max_episode_steps=_cls.default_max_episode_steps)
 
 __all__ = [
     "CHAIN_LIFT_ID",
     "CLOTH_FOLD_ID",
     "ENV_IDS",
+    "FIELD_ENV_IDS",
     "FORCE_ENV_IDS",
+    "MAGNET_STEER_ID",
     "PICKER_ENV_IDS",
     "ROPE_SHAPE_ID",
+    "SOFT_WALKER_ID",
     "SUITE_IDS",
+    "TORNADO_HERD_ID",
     "ChainLiftEnv",
     "ChainLiftVectorEnv",
     "ChainReachEnv",
     "ChainReachVectorEnv",
     "ClothFoldEnv",
     "ClothFoldVectorEnv",
+    "MagnetSteerEnv",
+    "MagnetSteerVectorEnv",
     "ParticleEnv",
     "ParticleReachEnv",
     "ParticleReachVectorEnv",
@@ -74,6 +96,8 @@ __all__ = [
     "PhysicsDivergenceWarning",
     "RopeShapeEnv",
     "RopeShapeVectorEnv",
+    "SoftWalkerEnv",
+    "SoftWalkerVectorEnv",
     "VortexNavEnv",
     "VortexNavVectorEnv",
 ]

@@ -287,10 +287,11 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def observe(self, Y: np.ndarray, target: np.ndarray, act: np.ndarray, task: np.ndarray,
                 obs: np.ndarray, out: np.ndarray, stepped: bool) -> None:
-        """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS + len(info_keys))`` of the
-        states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m), clipped actions ``(B, A)`` and
-        task states ``task`` ``(B, task_state_size)``. ``stepped``: called after a physics step
-        (a task updates its state then) rather than at a reset. A task overriding this also
+        """Observations ``obs`` ``(B, O)`` and reward terms ``out`` ``(B, OUT_COLS + k)``
+        (``k = len(info_keys)``) of the states ``Y`` ``(B, n, 2, d)``, targets ``(B, d)`` (m),
+        clipped actions ``(B, A)`` and task states ``task`` ``(B, task_state_size)``.
+        ``stepped``: called after a physics step (a task updates its state then) rather than
+        at a reset. A task overriding this also
         sets ``self._observe_step`` (the same for the single env, ``stepped=True``)."""
         kern.observe_reward(Y, target, act, self._pos_idx, self._vel_idx, self._track,
                             self._obs_lo, self._obs_hi, self._par, obs, out)

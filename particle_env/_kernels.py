@@ -5,6 +5,7 @@ reward do not depend on the batch it sits in: a vector env agrees bitwise with s
 
 - ``write_control`` checks and clips the actions ``(B, A)`` in [-1, 1] and scales them into the
   control forces ``ctrl`` ``(B, n, d)`` (N).
+- ``clip_actions`` does the checking and clipping alone, for tasks actuated otherwise.
 - ``observe_reward`` builds float32 observations ``(B, O)`` and the reward terms ``(B, OUT_COLS)``.
 - ``observe_hold`` does the same for a task whose success is to hold the tracked particle inside
   the target radius for ``hold_steps`` consecutive steps, counted in the per-copy task state.
@@ -70,6 +71,24 @@ def write_control(action, rows, cols, scale, ctrl, clipped):
             a = min(max(action[b, j], -1.0), 1.0)
             clipped[b, j] = a
             ctrl[b, rows[j], cols[j]] = scale[j] * a
+    return 0
+
+
+@njit(cache=True, _nrt=False)
+def clip_actions(action, clipped):
+    """Clip ``action`` ``(B, A)`` to [-1, 1] into ``clipped`` (for tasks actuated through scene
+    parameters, not control forces).
+
+    Returns 1 if an action holds a NaN or infinity (then nothing is written), else 0.
+    """
+    B, A = action.shape
+    for b in range(B):
+        for j in range(A):
+            if not math.isfinite(action[b, j]):
+                return 1
+    for b in range(B):
+        for j in range(A):
+            clipped[b, j] = min(max(action[b, j], -1.0), 1.0)
     return 0
 
 

@@ -13,6 +13,11 @@ docstrings). Each maps a batch of observations ``(B, O)`` to actions ``(B, A)`` 
   its goal point while the other drags the next one (every 5th particle) to its own.
 - ClothFold: each picker grips a corner of the moving half's far edge, carries it over the
   fold line on a half circle and lays it by its mirror point, then lets go.
+- MagnetSteer: pure pursuit of the current waypoint through the field alone: the arc tangent to
+  the velocity through the waypoint, flown straight on while it is tighter than the full field's
+  turn.
+- SoftWalker: a travelling wave of muscle contractions (a bending wave, open loop on the
+  observation's gait clock).
 """
 
 from __future__ import annotations
@@ -295,6 +300,55 @@ def cloth_fold(obs: np.ndarray, n: int = 12, spacing: float = 0.03, speed: float
     return act.reshape(B, 8)
 
 
+
+def magnet_steer(obs: np.ndarray, min_radius: float = 1.0 / 1.5, charge_sign: float = 1.0,
+                 gain: float = 3.0) -> np.ndarray:
+    """Pure pursuit of the current waypoint for ``MagnetSteer-v0`` (default arguments: the
+    turning radius at the full field ``min_radius = m v0 / (|q| max_field)`` (m) and the sign
+    of the charge).
+
+    The arc from the particle, tangent to its velocity, through the waypoint has curvature
+    ``kappa = 2 left / d^2`` (1/m; ``(ahead, left)`` the waypoint in the particle frame,
+    ``d`` its distance), which the field ``B = -m v kappa / q`` follows; the action is ``B /
+    max_field = -gain kappa min_radius``, saturated. An arc tighter than ``min_radius`` cannot
+    be flown: the waypoint lies inside the circle of the full turn, and pursuing it would
+    circle it for ever; then the particle flies straight on (B = 0) until the waypoint leaves
+    that circle.
+    """
+    ahead, left = obs[:, 6].astype(np.float64), obs[:, 7].astype(np.float64)
+    d2 = ahead * ahead + left * left
+    kappa = 2.0 * left / np.maximum(d2, 1e-9)
+    reachable = np.abs(kappa) * min_radius <= 1.0
+    action = np.where(reachable, -charge_sign * gain * kappa * min_radius, 0.0)
+    return np.clip(action, -1.0, 1.0)[:, None].astype(np.float32)
+
+
+#: the default muscles' places along the body (columns, 0 at the left end) and rows (0 bottom,
+#: 1 top): the bottom row's four horizontal springs, then the top row's
+MUSCLE_COLUMNS = np.array([0.5, 1.5, 2.5, 3.5, 0.5, 1.5, 2.5, 3.5])
+MUSCLE_ROWS = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0])
+
+
+def soft_walker(obs: np.ndarray, wave_number: float = 1.75, row_phase: float = np.pi,
+                amplitude: float = 2.0) -> np.ndarray:
+    """A travelling wave of muscle contractions, open loop on the observation's clock (its last
+    two entries, sin and cos of the gait phase): muscle j at column c_j and row r_j gets
+    ``amplitude * sin(phase - wave_number c_j - row_phase r_j)`` (the phase runs once round
+    each clock period, 0.28 s at the env's default). ``row_phase = pi`` drives the top row
+    against the bottom one, so the wave is one of bending; the phase lags by ``wave_number``
+    rad per column, so the wave travels forward (+x), from tail to head.
+    ``amplitude`` 2 clips the sine to a near-square wave, which walks faster than a pure sine
+    (100 evaluation episodes: 97 steps to the 3 m goal against 144 at amplitude 1).
+
+    For the default body and muscles (5 x 3, ``"outer_rows"``); ``obs`` ``(B, O)`` -> actions
+    ``(B, 8)`` in [-1, 1].
+    """
+    phase = np.arctan2(obs[:, -2], obs[:, -1])[:, None]
+    a = amplitude * np.sin(phase - wave_number * MUSCLE_COLUMNS[None]
+                           - row_phase * MUSCLE_ROWS[None])
+    return np.clip(a, -1.0, 1.0)
+
+
 CONTROLLERS: dict[str, Controller] = {
     "ParticleReach-v0": particle_reach,
     "ChainReach-v0": chain_reach,
@@ -302,4 +356,6 @@ CONTROLLERS: dict[str, Controller] = {
     "ChainLift-v0": chain_lift,
     "RopeShape-v0": rope_shape,
     "ClothFold-v0": cloth_fold,
+    "MagnetSteer-v0": magnet_steer,
+    "SoftWalker-v0": soft_walker,
 }
