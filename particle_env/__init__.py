@@ -25,6 +25,7 @@ from .magnet_steer import MagnetSteerEnv, MagnetSteerVectorEnv
 from .particle_reach import ParticleReachEnv, ParticleReachVectorEnv
 from .rope_shape import RopeShapeEnv, RopeShapeVectorEnv
 from .soft_walker import SoftWalkerEnv, SoftWalkerVectorEnv
+from .tornado_herd import TornadoHerdEnv, TornadoHerdVectorEnv
 from .vector import ParticleVectorEnv
 from .vortex_nav import VortexNavEnv, VortexNavVectorEnv
 
@@ -61,7 +62,8 @@ if CLOTH_FOLD_ID not in registry:
     register(id=CLOTH_FOLD_ID, entry_point="particle_env.cloth_fold:ClothFoldEnv",
              vector_entry_point="particle_env.cloth_fold:ClothFoldVectorEnv",
              max_episode_steps=ClothFoldEnv.default_max_episode_steps)
-for _env_id, _cls, _module in ((MAGNET_STEER_ID, MagnetSteerEnv, "magnet_steer"),
+for _env_id, _cls, _module in ((TORNADO_HERD_ID, TornadoHerdEnv, "tornado_herd"),
+                               (MAGNET_STEER_ID, MagnetSteerEnv, "magnet_steer"),
                                (SOFT_WALKER_ID, SoftWalkerEnv, "soft_walker")):
     if _env_id not in registry:
         _name = _cls.__name__
@@ -98,6 +100,8 @@ __all__ = [
     "RopeShapeVectorEnv",
     "SoftWalkerEnv",
     "SoftWalkerVectorEnv",
+    "TornadoHerdEnv",
+    "TornadoHerdVectorEnv",
     "VortexNavEnv",
     "VortexNavVectorEnv",
 ]

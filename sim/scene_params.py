@@ -89,10 +89,10 @@ def vortex_columns(rows: np.ndarray, d: int, tornado: bool,
                    changes: dict[str, object]) -> np.ndarray | None:
     """The packed rows ``rows`` ``(count, VX_COLS)`` of ``count`` copies' vortex with new
     ``center`` (m), ``magnitude`` and, for a Tornado, ``pull``, each one value for all copies
-    or one per copy along a leading axis, written column by column with no object per copy
-    (a steered tornado's every step). Returns ``None`` where this path does not apply (other
-    parameters, or values of another shape): ``vortex_rows`` then takes the change, and its
-    constructor checks say what is wrong."""
+    or one per copy along a leading axis (also for one copy), written column by column with
+    no object per copy (a steered tornado's every step). Returns ``None`` where this path
+    does not apply (other parameters, or values of another shape): ``vortex_rows`` then takes
+    the change, and its constructor checks say what is wrong."""
     count = rows.shape[0]
     keys = FAST_VORTEX_KEYS if tornado else FAST_VORTEX_KEYS[:2]
     if not changes or any(key not in keys for key in changes):
@@ -101,7 +101,7 @@ def vortex_columns(rows: np.ndarray, d: int, tornado: bool,
     for key, value in changes.items():
         arr = ck.as_array(key, value)  # real and finite, or a ValueError naming the key
         one = (d,) if key == "center" else ()
-        if arr.shape != one and not (count > 1 and arr.shape == (count, *one)):
+        if arr.shape != one and arr.shape != (count, *one):
             return None
         values[key] = arr
     new = rows.copy()

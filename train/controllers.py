@@ -13,6 +13,9 @@ docstrings). Each maps a batch of observations ``(B, O)`` to actions ``(B, A)`` 
   its goal point while the other drags the next one (every 5th particle) to its own.
 - ClothFold: each picker grips a corner of the moving half's far edge, carries it over the
   fold line on a half circle and lays it by its mirror point, then lets go.
+- TornadoHerd: calm, bring the tornado to the cluster; at full strength keep it V / omega to
+  the left of the centroid (seen towards the goal), so the swirl rolls the cluster there; calm
+  at the goal.
 - MagnetSteer: pure pursuit of the current waypoint through the field alone: the arc tangent to
   the velocity through the waypoint, flown straight on while it is tighter than the full field's
   turn.
@@ -349,6 +352,40 @@ def soft_walker(obs: np.ndarray, wave_number: float = 1.75, row_phase: float = n
     return np.clip(a, -1.0, 1.0)
 
 
+
+def tornado_herd(obs: np.ndarray, max_speed: float = 0.5, dt: float = 0.05,
+                 omega: float = 2.0, carry: float = 0.4, gain: float = 1.0,
+                 engage: float = 0.3, arrive: float = 0.08) -> np.ndarray:
+    """Roll the cluster to the goal with the tornado beside it, for ``TornadoHerd-v0`` (default
+    arguments: the axis's ``max_speed`` (m/s) and the step ``dt`` (s)).
+
+    Inside the core the swirl turns the particles about the axis nearly rigidly at a rate
+    ``omega`` (rad/s; ``max_magnitude / (drag core^2)`` = 2.3 at the defaults, a little less
+    with the floor's friction), so the cluster's centroid ``p`` moves at ``omega |p - c|`` at
+    right angles to ``p - c`` (``c`` the axis), counter-clockwise. To move it towards the goal
+    at a speed ``V = min(carry, gain |goal - p|)`` (m/s), the axis must stand ``V / omega`` (m)
+    to the left of the centroid, seen along the way to the goal: the controller steers the
+    axis there, as fast as it may, with the tornado at full strength once it is within
+    ``engage`` (m) of that point. Farther away the tornado is calm (strength -1), since a
+    strong one would send the cluster circling round it; calm again once the centroid is
+    within ``arrive`` (m) of the goal, which leaves the particles where they are. Actions:
+    ``(vx, vy, strength)`` in [-1, 1].
+    """
+    rel_goal = obs[:, 3:5].astype(np.float64)  # goal - axis
+    rel_centroid = obs[:, 5:7].astype(np.float64)  # centroid - axis
+    to_goal = rel_goal - rel_centroid
+    dist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+    u = to_goal / np.maximum(dist, 1e-9)
+    speed = np.minimum(carry, gain * dist)
+    right = np.stack([u[:, 1], -u[:, 0]], axis=1)
+    offset = rel_centroid - (speed / omega) * right  # where the axis should be, from the axis
+    vel = offset / (max_speed * dt)
+    vel /= np.maximum(np.linalg.norm(vel, axis=1, keepdims=True), 1.0)
+    near = np.linalg.norm(offset, axis=1) < engage
+    on = near & (dist[:, 0] > arrive)
+    strength = np.where(on, 1.0, -1.0)
+    return np.concatenate([vel, strength[:, None]], axis=1).astype(np.float32)
+
 CONTROLLERS: dict[str, Controller] = {
     "ParticleReach-v0": particle_reach,
     "ChainReach-v0": chain_reach,
@@ -356,6 +393,7 @@ CONTROLLERS: dict[str, Controller] = {
     "ChainLift-v0": chain_lift,
     "RopeShape-v0": rope_shape,
     "ClothFold-v0": cloth_fold,
+    "TornadoHerd-v0": tornado_herd,
     "MagnetSteer-v0": magnet_steer,
     "SoftWalker-v0": soft_walker,
 }
