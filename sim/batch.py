@@ -246,7 +246,8 @@ class BatchSystem:
         forces = list(self.template.forces)
         field = forces[sp.magnetic_force(forces)]
         assert isinstance(field, MagneticField)
-        _, rows = sp.magnetic_rows(field, B, self.template.x, self.n, copies.shape[0])
+        _, rows = sp.magnetic_rows(field, B, self.template.x, self.n, copies.shape[0],
+                                   keep=False)
         self.pp[copies, PP_QB:PP_QB + 3] = rows
 
     def _pairs(self, b: ArrayLike, indices: ArrayLike,

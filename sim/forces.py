@@ -175,6 +175,26 @@ class DampedSprings(Force):
         return float(0.5 * np.sum(self.ks * (length - self._rest()) ** 2))
 
 
+def field_vector(B: np.ndarray) -> tuple[np.ndarray, bool]:
+    """A magnetic field (T) given as a scalar (out of a 2-D plane) or a 3-vector: the 3-vector
+    and whether it was given as the planar scalar."""
+    if B.ndim == 0:
+        return np.array([0.0, 0.0, float(B)]), True
+    if B.shape == (3,):
+        return B, False
+    raise ValueError(f"B must be a scalar (2-D, out of plane) or a 3-vector, got shape "
+                     f"{B.shape}")
+
+
+def check_field_dim(B: np.ndarray, planar: bool, d: int) -> None:
+    """Refuse a field ``B`` (3-vector, T) that a ``d``-dimensional scene cannot take."""
+    if d == 2 and not planar and np.any(B[:2] != 0.0):
+        raise ValueError("B in a 2-D scene must be the out-of-plane scalar (or a 3-vector "
+                         f"along z), got {B.tolist()}")
+    if d == 3 and planar:
+        raise ValueError("B in a 3-D scene must be a 3-vector, got a scalar")
+
+
 class MagneticField(Force):
     """Uniform magnetic field, f = q v x B.
 
@@ -186,25 +206,12 @@ class MagneticField(Force):
     """
 
     def __init__(self, B: ArrayLike, q: ArrayLike = 1.0) -> None:
-        B_arr = ck.as_array("B", B)
-        if B_arr.ndim == 0:
-            B_arr = np.array([0.0, 0.0, float(B_arr)])
-            self.planar = True
-        elif B_arr.shape == (3,):
-            self.planar = False
-        else:
-            raise ValueError(f"B must be a scalar (2-D, out of plane) or a 3-vector, "
-                             f"got shape {B_arr.shape}")
-        self.B = _frozen(B_arr)
+        B_vec, self.planar = field_vector(ck.as_array("B", B))
+        self.B = _frozen(B_vec)
         self.q = _frozen(ck.as_array("q", q))
 
     def bind(self, x: np.ndarray) -> None:
-        d = x.shape[1]
-        if d == 2 and not self.planar and np.any(self.B[:2] != 0.0):
-            raise ValueError("B in a 2-D scene must be the out-of-plane scalar (or a 3-vector "
-                             f"along z), got {self.B.tolist()}")
-        if d == 3 and self.planar:
-            raise ValueError("B in a 3-D scene must be a 3-vector, got a scalar")
+        check_field_dim(self.B, self.planar, x.shape[1])
         q = ck.per_item("q", self.q, x.shape[0])
         with np.errstate(over="ignore"):
             qB = self.B[:, None] * q[None, :]

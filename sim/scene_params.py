@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import validate as ck
-from .forces import DampedSprings, Force, MagneticField, Vortex
+from .forces import DampedSprings, Force, MagneticField, Vortex, check_field_dim, field_vector
 from .kernels.layout import SP_KD, SP_KS, SP_REST, VX_AXIS, VX_C, VX_MAG, VX_PULL
 
 
@@ -140,10 +140,12 @@ def magnetic_force(forces: list[Force]) -> int:
 
 
 def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
-                  count: int) -> tuple[MagneticField | None, np.ndarray]:
+                  count: int, keep: bool = True) -> tuple[MagneticField | None, np.ndarray]:
     """The new field (B in T; 2-D: a scalar, 3-D: a 3-vector; or one per copy along a leading
-    axis of ``count``) and the packed q B rows ``(count, 3, n)``; the field is ``None`` for
-    several fields, one per copy (a batch keeps no field objects per copy)."""
+    axis of ``count``) and the packed q B rows ``(count, 3, n)``, checked as
+    ``MagneticField(B, q).bind(x)`` checks them. The field object comes back only for one
+    field and ``keep`` (a system keeps it; a batch keeps none, and building one would cost
+    a copy's reset a third of its time), else ``None``."""
     d = x.shape[1]
     B_arr = ck.as_array("B", B)
     per_copy = B_arr.ndim == (1 if d == 2 else 2)
@@ -151,16 +153,19 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
         raise ValueError(f"B must be one field for every copy or one per copy ({count}), got "
                          f"shape {B_arr.shape}")
     q = ck.per_item("q", field.q, n)
-    if not per_copy or count == 1:
-        first = MagneticField(B_arr[0] if per_copy else B_arr, q)
-        first.bind(x)  # the constructor's checks
-        return first, np.broadcast_to(first.B[:, None] * q[None, :], (count, 3, n))
-    # one field per copy, checked as MagneticField(B[r], q).bind(x) would, without the objects
+    if keep and (not per_copy or count == 1):
+        new = MagneticField(B_arr[0] if per_copy else B_arr, q)
+        new.bind(x)
+        return new, np.broadcast_to(new.B[:, None] * q[None, :], (count, 3, n))
     fields = np.zeros((count, 3))
-    if d == 2:
+    if per_copy and d == 2:
         fields[:, 2] = B_arr
-    else:
+    elif per_copy:
         fields[:] = B_arr
+    else:
+        vector, planar = field_vector(B_arr)
+        check_field_dim(vector, planar, d)
+        fields[:] = vector
     with np.errstate(over="ignore", invalid="ignore"):
         rows = fields[:, :, None] * q[None, None, :]
     if not np.isfinite(rows).all():
@@ -168,4 +173,3 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
         raise ValueError(f"q * B must be finite in float64 (|q B| <= 1.8e308 C T), got B up "
                          f"to {big:g} T and q up to {float(np.abs(q).max()):g}")
     return None, rows
-
