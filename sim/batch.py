@@ -24,7 +24,7 @@ from . import scene_params as sp
 from . import validate as ck
 from .forces import MagneticField, Tornado
 from .kernels import batch as kbatch
-from .kernels.layout import PP_M, PP_QB
+from .kernels.layout import PP_DRAG, PP_M, PP_QB, SP_KD, SP_KS, SP_REST
 from .system import (
     ADAPTIVE_METHODS,
     METHOD_CODES,
@@ -167,9 +167,7 @@ class BatchSystem:
     def m(self) -> np.ndarray:
         """Masses (kg), a read-only ``(B, n)`` view, ``inf`` for pinned particles; change them
         with ``set_mass``."""
-        view = self.pp[:, PP_M]
-        view.flags.writeable = False
-        return view
+        return _read_only(self.pp[:, PP_M])
 
     def reset_copy(self, b: int, x: np.ndarray, v: np.ndarray, t: float = 0.0) -> None:
         """Set copy ``b``'s positions (m) and velocities (m/s), both ``(n, d)`` and finite, and
@@ -238,6 +236,40 @@ class BatchSystem:
             bases = [cls.from_row(self.vort[c, row], self.dim) for c in copies]
             _, rows = sp.vortex_rows(bases, self.dim, self.template.x, changes)
         self.vort[copies, row] = rows
+
+    def set_planes(self, b: ArrayLike, indices: ArrayLike | None = None, *,
+                   restitution: ArrayLike | None = None,
+                   friction: ArrayLike | None = None) -> None:
+        """``ParticleSystem.set_planes`` for copies ``b`` (one index or several): each value
+        a scalar or one per plane index, the same for every copy given."""
+        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        idx, cols = sp.plane_values(self.template.planes, indices, restitution, friction)
+        for col, values in cols.items():
+            self.planes[copies[:, None], idx[None, :], col] = values[None, :]
+
+    def set_drag(self, b: ArrayLike, k: ArrayLike) -> None:
+        """``ParticleSystem.set_drag`` for copies ``b``: ``k`` (kg/s) a scalar or one value
+        per particle, the same for every copy given."""
+        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        sp.drag_force(list(self.template.forces))
+        self.pp[copies, PP_DRAG] = sp.drag_values(k, self.n)[None, :]
+
+    @property
+    def spring_stiffness(self) -> np.ndarray:
+        """Each copy's spring stiffnesses (N/m), a read-only ``(B, n_springs)`` view (springs
+        counted over all ``DampedSprings`` in the order added); change them with
+        ``set_springs``. ``spring_damping`` (kg/s) and ``spring_rest`` (m) likewise."""
+        return _read_only(self.sp_par[:, SP_KS])
+
+    @property
+    def spring_damping(self) -> np.ndarray:
+        """Each copy's spring damping (kg/s), a read-only ``(B, n_springs)`` view."""
+        return _read_only(self.sp_par[:, SP_KD])
+
+    @property
+    def spring_rest(self) -> np.ndarray:
+        """Each copy's spring rest lengths (m), a read-only ``(B, n_springs)`` view."""
+        return _read_only(self.sp_par[:, SP_REST])
 
     def set_magnetic_field(self, b: ArrayLike, B: ArrayLike) -> None:
         """``ParticleSystem.set_magnetic_field`` for copies ``b``: ``B`` (T) one field for all
@@ -322,6 +354,12 @@ class BatchSystem:
 
     def __repr__(self) -> str:
         return f"BatchSystem(num={self.num}, n={self.n}, d={self.dim}, of {self.template!r})"
+
+
+def _read_only(view: np.ndarray) -> np.ndarray:
+    """``view`` marked read-only (the array it views stays writable)."""
+    view.flags.writeable = False
+    return view
 
 
 def _restore_batch(state: dict[str, object]) -> BatchSystem:

@@ -1,8 +1,10 @@
-"""Scene parameters changed between steps: springs, vortices and tornadoes, the magnetic field.
+"""Scene parameters changed between steps: springs, vortices and tornadoes, the magnetic field,
+planes' restitution and friction, drag.
 
 ``ParticleSystem`` and ``BatchSystem`` expose these as methods (``set_springs``,
-``set_vortex``, ``set_magnetic_field``); the functions here check the new values as the
-forces' constructors do and compute what the packed arrays must hold. A system also replaces
+``set_vortex``, ``set_magnetic_field``, ``set_planes``, ``set_drag``); the functions here
+check the new values as the forces' constructors do and compute what the packed arrays must
+hold. A system also replaces
 its force objects with updated copies, so that energies, stable steps and a later repack see
 the new values; a batch writes only the copies asked for. Nothing is recompiled: the arrays
 keep their shapes and types.
@@ -14,8 +16,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import validate as ck
-from .forces import DampedSprings, Force, MagneticField, Vortex, check_field_dim, field_vector
-from .kernels.layout import SP_KD, SP_KS, SP_REST, VX_AXIS, VX_C, VX_MAG, VX_PULL
+from .forces import (
+    DampedSprings,
+    Force,
+    MagneticField,
+    ViscousDrag,
+    Vortex,
+    check_field_dim,
+    field_vector,
+)
+from .kernels.layout import PL_KF, PL_KR, SP_KD, SP_KS, SP_REST, VX_AXIS, VX_C, VX_MAG, VX_PULL
+from .plane import Plane
 
 
 def spring_owners(forces: list[Force]) -> list[tuple[int, int, int]]:
@@ -173,3 +184,50 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
         raise ValueError(f"q * B must be finite in float64 (|q B| <= 1.8e308 C T), got B up "
                          f"to {big:g} T and q up to {float(np.abs(q).max()):g}")
     return None, rows
+
+
+def plane_values(planes: tuple[Plane, ...], indices: ArrayLike | None,
+                 restitution: ArrayLike | None, friction: ArrayLike | None
+                 ) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """``set_planes``' arguments checked: plane indices ``(k,)`` (counted in the order added;
+    ``None``: all) and the new values per packed column (``PL_KR``: restitution in [0, 1],
+    ``PL_KF``: friction >= 0), each ``(k,)``."""
+    if not planes:
+        raise ValueError("the scene has no planes to change (add a Plane first)")
+    idx = (np.arange(len(planes)) if indices is None else
+           ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), len(planes)))
+    cols = {}
+    if restitution is not None:
+        kr = ck.per_item("restitution", restitution, idx.shape[0], what="index")
+        if ((kr < 0.0) | (kr > 1.0)).any():
+            raise ValueError(f"restitution must be in [0, 1], got {kr.tolist()}")
+        cols[PL_KR] = kr
+    if friction is not None:
+        cols[PL_KF] = ck.non_negative_array(
+            "friction", ck.per_item("friction", friction, idx.shape[0], what="index"))
+    if not cols:
+        raise ValueError("set_planes needs restitution (in [0, 1]) or friction (>= 0)")
+    return idx, cols
+
+
+def replaced_plane(plane: Plane, cols: dict[int, np.ndarray], k: int) -> Plane:
+    """``plane`` with entry ``k`` of the new ``cols`` (``plane_values``) applied."""
+    return Plane(plane.point, plane.normal,
+                 float(cols[PL_KR][k]) if PL_KR in cols else plane.restitution,
+                 float(cols[PL_KF][k]) if PL_KF in cols else plane.friction,
+                 plane.eps, plane.rest_speed)
+
+
+def drag_force(forces: list[Force]) -> int:
+    """The position of the scene's one ``ViscousDrag`` in ``forces``."""
+    found = [i for i, f in enumerate(forces) if isinstance(f, ViscousDrag)]
+    if len(found) != 1:
+        raise ValueError("set_drag needs a scene with exactly one ViscousDrag, this one has "
+                         f"{len(found)}")
+    return found[0]
+
+
+def drag_values(k: ArrayLike, n: int) -> np.ndarray:
+    """Drag coefficients (kg/s) per particle ``(n,)``, finite and >= 0, from a scalar or one
+    per particle."""
+    return ck.non_negative_array("k", ck.per_item("k", k, n))

@@ -18,7 +18,7 @@ from . import aligned
 from . import scene_params as sp
 from . import validate as ck
 from .errors import DivergenceError
-from .forces import DampedSprings, Force, ForceField, MagneticField, Vortex
+from .forces import DampedSprings, Force, ForceField, MagneticField, ViscousDrag, Vortex
 from .kernels import adaptive as kadapt
 from .kernels import integrate as kint
 from .kernels.fused import stage_schedule
@@ -30,6 +30,7 @@ from .kernels.layout import (
     M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    PP_DRAG,
     PP_M,
     PP_MINV,
     PP_QB,
@@ -362,6 +363,28 @@ class ParticleSystem:
         new, rows = sp.vortex_rows([vortex], self.dim, self.x, changes)
         self._forces[f_idx] = new[0]
         scene.vort[row] = rows[0]
+
+    def set_planes(self, indices: ArrayLike | None = None, *,
+                   restitution: ArrayLike | None = None,
+                   friction: ArrayLike | None = None) -> None:
+        """Change the restitution (in [0, 1]) and/or friction coefficient (>= 0) of planes
+        ``indices`` (counted in the order added; ``None``: all) between steps, each a scalar
+        or one value per index."""
+        idx, cols = sp.plane_values(self.planes, indices, restitution, friction)
+        for k, i in enumerate(idx):
+            self._planes[i] = sp.replaced_plane(self._planes[i], cols, k)
+        if self._scene is not None:
+            for col, values in cols.items():
+                self._scene.planes[idx, col] = values
+
+    def set_drag(self, k: ArrayLike) -> None:
+        """Change the coefficient (kg/s) of the scene's one ``ViscousDrag`` between steps: a
+        scalar or one value per particle, finite and >= 0."""
+        f_idx = sp.drag_force(self._forces)
+        k_arr = sp.drag_values(k, self.n)
+        self._forces[f_idx] = ViscousDrag(k_arr).bound_to(self.x)
+        if self._scene is not None:
+            self._scene.pp[PP_DRAG] = k_arr
 
     def set_magnetic_field(self, B: ArrayLike) -> None:
         """Change the field ``B`` (T) of the scene's one ``MagneticField`` between steps: in

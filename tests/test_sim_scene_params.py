@@ -213,3 +213,85 @@ def test_batch_refuses_per_copy_values_of_the_wrong_count() -> None:
     vb = BatchSystem(sim.ParticleSystem([[1.0, 0.0]]).add(sim.Vortex((0.0, 0.0))), 3)
     with pytest.raises(ValueError, match=r"center must be one value for every copy"):
         vb.set_vortex([0, 1], 0, center=np.zeros((3, 2)))
+
+
+def test_new_drag_decays_a_velocity_at_its_closed_form_rate() -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0]], [[1.0, 0.0]], m=2.0).add(sim.ViscousDrag(0.1))
+    ps.set_drag(0.5)  # v(t) = v0 exp(-k t / m)
+    ps.run(1.0, 1e-3, "rk4")
+    assert ps.v[0, 0] == pytest.approx(math.exp(-0.25), rel=1e-10)
+    assert float(ps.forces[0].k[0]) == 0.5  # the force object follows (energies, repacks)
+
+
+def test_new_friction_and_restitution_act_at_their_closed_forms() -> None:
+    def floor_scene(v0: tuple[float, float], y0: float) -> sim.ParticleSystem:
+        ps = sim.ParticleSystem([[0.0, y0]], [v0])
+        return ps.add(sim.Gravity((0.0, -G)), sim.Plane((0.0, 0.0), (0.0, 1.0), 0.0, 0.0))
+
+    slide = floor_scene((1.0, 0.0), 0.0)
+    slide.set_planes(friction=0.5)  # sliding stops after v0^2 / (2 mu g)
+    slide.run(1.0, 1e-4, "symplectic_euler")
+    assert slide.x[0, 0] == pytest.approx(1.0 / (2 * 0.5 * G), rel=2e-3)
+    assert slide.v[0, 0] == 0.0
+    drop = floor_scene((0.0, 0.0), 1.0)
+    drop.set_planes(0, restitution=0.5)  # the rebound reaches e^2 of the drop height
+    fall = math.sqrt(2.0 / G)
+    drop.run(fall + 1e-3, 1e-5, "rk4")  # 1 ms after the bounce: e v_impact - g (1 ms)
+    assert drop.v[0, 1] == pytest.approx(0.5 * math.sqrt(2.0 * G) - G * 1e-3, rel=1e-4)
+    assert drop.planes[0].restitution == 0.5 and drop.planes[0].friction == 0.0
+
+
+def test_batch_planes_and_drag_per_copy_match_systems_built_with_them() -> None:
+    def scene(mu: float, kr: float, k: float | list[float]) -> sim.ParticleSystem:
+        ps = sim.ParticleSystem([[0.0, 0.0], [0.3, 0.5]], [[1.0, 0.0], [0.0, -1.0]])
+        return ps.add(sim.Gravity((0.0, -G)), sim.ViscousDrag(k),
+                      sim.Plane((0.0, 0.0), (0.0, 1.0), kr, mu))
+
+    batch = BatchSystem(scene(0.0, 0.5, 0.1), 3)
+    batch.set_planes([1, 2], friction=0.4)
+    batch.set_planes(2, 0, restitution=0.9)
+    batch.set_drag(0, [0.3, 0.2])  # one value per particle
+    batch.advance(1e-3, 500, "symplectic_euler")
+    params = [(0.0, 0.5, [0.3, 0.2]), (0.4, 0.5, 0.1), (0.4, 0.9, 0.1)]
+    for b, (mu, kr, k) in enumerate(params):
+        ps = scene(mu, kr, k)
+        ps.run(0.5, 1e-3, "symplectic_euler")
+        np.testing.assert_array_equal(batch.Y[b], ps.state_view)
+
+
+def test_batch_spring_views_read_what_set_springs_wrote() -> None:
+    batch = BatchSystem(hanging(), 2)
+    batch.set_springs(1, 0, ks=70.0, rest=1.4)
+    assert batch.spring_stiffness.tolist() == [[50.0], [70.0]]
+    assert batch.spring_rest.tolist() == [[1.0], [1.4]]
+    assert batch.spring_damping.tolist() == [[2.0], [2.0]]
+    with pytest.raises(ValueError, match="read-only"):
+        batch.spring_rest[0, 0] = 2.0
+
+
+@pytest.mark.parametrize("call, pattern", [
+    (lambda ps: ps.set_planes(friction=1.0), r"no planes to change"),
+    (lambda ps: ps.set_drag(0.1), r"exactly one ViscousDrag, this one has 0"),
+])
+def test_planes_and_drag_need_the_scene_to_have_them(call, pattern: str) -> None:
+    ps = hanging()
+    with pytest.raises(ValueError, match=pattern):
+        call(ps)
+
+
+@pytest.mark.parametrize("kwargs, pattern", [
+    ({"restitution": 1.5}, r"restitution must be in \[0, 1\]"),
+    ({"friction": -0.1}, r"friction must be >= 0"),
+    ({"friction": np.nan}, r"friction must be finite"),
+    ({}, r"needs restitution \(in \[0, 1\]\) or friction"),
+    ({"indices": 3, "friction": 0.1}, r"indices must lie in \[0, 0\]"),
+])
+def test_bad_plane_changes_are_refused_and_change_nothing(kwargs: dict[str, object],
+                                                          pattern: str) -> None:
+    ps = sim.ParticleSystem([[0.0, 0.0]]).add(sim.Plane((0.0, 0.0), (0.0, 1.0), 0.5, 0.2))
+    before = ps.packed().planes.copy()
+    with pytest.raises(ValueError, match=pattern):
+        ps.set_planes(**kwargs)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(ps.packed().planes, before)
+    with pytest.raises(ValueError, match=r"k must be >= 0"):
+        sim.ParticleSystem([[0.0, 0.0]]).add(sim.ViscousDrag(0.1)).set_drag(-1.0)
