@@ -30,14 +30,23 @@ from gymnasium import spaces
 import sim
 from sim import validate as ck
 from sim.batch import FIXED_STEP_METHODS, BatchSystem
-from sim.kernels.layout import PL_KF, PL_N, PL_P, PP_M, PP_MINV, SP_KD, SP_KS
 from sim.system import METHOD_CODES
 
 from . import _kernels as kern
 from ._render import GROUND, HEAD, PARTICLE, SPRING, TARGET, Canvas, Window
 
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+#: the batch's arrays that hold a copy's scene (pickled with the env, opaque to it)
 SCENE_ARRAYS = ("pp", "g", "sp_par", "vort", "planes")
+#: the scene parameters a start may draw for its episode (``Start.scene``), each written into
+#: its copy through the public setter of ``sim.batch.BatchSystem`` named here
+SCENE_PARAMETERS = {"mass": "set_mass (every particle, kg)",
+                    "stiffness": "set_springs (every spring, ks in N/m)",
+                    "damping": "set_springs (every spring, kd in kg/s)",
+                    "friction": "set_planes (every plane)",
+                    "drag": "set_drag (kg/s)",
+                    "field": "set_magnetic_field (T)",
+                    "vortex_strength": "set_vortex (vortex 0's magnitude)"}
 MAX_ABS = 1e6  # a state entry beyond this (m or m/s) counts as divergence
 
 
@@ -48,19 +57,32 @@ class PhysicsDivergenceWarning(UserWarning):
 @dataclass
 class Start:
     """An episode's start: positions ``x`` and velocities ``v`` ``(n, d)`` (m, m/s), the target
-    ``(d,)`` (m), for domain randomisation scene arrays replacing the defaults (``None``: the
-    scene as constructed), in the layout of :mod:`sim.kernels.layout`, and the task state's
-    first row ``(task_state_size,)`` (``None``: zeros)."""
+    ``(d,)`` (m), for domain randomisation the scene parameters drawn for the episode by name
+    (``SCENE_PARAMETERS``; ``None``: the scene as constructed), and the task state's first row
+    ``(task_state_size,)`` (``None``: zeros)."""
 
     x: np.ndarray
     v: np.ndarray
     target: np.ndarray
-    pp: np.ndarray | None = None
-    g: np.ndarray | None = None
-    sp_par: np.ndarray | None = None
-    vort: np.ndarray | None = None
-    planes: np.ndarray | None = None
+    scene: dict[str, float] | None = None
     task: np.ndarray | None = None
+
+
+def apply_scene(batch: BatchSystem, b: int, scene: dict[str, float]) -> None:
+    """Write the scene parameters ``scene`` (``SCENE_PARAMETERS``) into copy ``b`` of ``batch``
+    through its public setters."""
+    if "mass" in scene:
+        batch.set_mass(b, np.arange(batch.n), scene["mass"])
+    if "stiffness" in scene or "damping" in scene:
+        batch.set_springs(b, ks=scene.get("stiffness"), kd=scene.get("damping"))
+    if "friction" in scene:
+        batch.set_planes(b, friction=scene["friction"])
+    if "drag" in scene:
+        batch.set_drag(b, scene["drag"])
+    if "field" in scene:
+        batch.set_magnetic_field(b, scene["field"])
+    if "vortex_strength" in scene:
+        batch.set_vortex(b, 0, magnitude=scene["vortex_strength"])
 
 
 #: a check of the vocabulary, ``check(name, value)``, returning the value as a float
@@ -186,8 +208,6 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32),
                                             dtype=np.float32)
         self.view = view
-        scene = system.packed()
-        self._scene0 = {name: getattr(scene, name).copy() for name in SCENE_ARRAYS}
         self._batch = BatchSystem.over(system)
         self._target = np.zeros((1, d))
         self._randomised = np.zeros(1, dtype=bool)
@@ -244,44 +264,33 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                         opts: dict[str, Any]) -> Start:
         """``start`` with the scene of a spring chain drawn for the episode: ``mass`` (kg),
         ``stiffness`` (N/m), ``damping`` (kg/s) and floor ``friction`` from ``opts`` where given,
-        else from the task's ``ranges`` (one draw each, in that order); the arrays of those
-        that differ from the constructed scene replace its defaults (``Start.pp`` etc.)."""
+        else from the task's ``ranges`` (one draw each, in that order), as ``Start.scene``."""
         ranges: dict[str, tuple[float, float]] = self.ranges  # type: ignore[attr-defined]
-        vals = {key: opts[key] if key in opts else draw(rng, rr) for key, rr in ranges.items()}
-        if vals["mass"] != ranges["mass"][0]:
-            pp = self._scene0["pp"].copy()
-            pp[PP_M], pp[PP_MINV] = vals["mass"], 1.0 / vals["mass"]
-            start.pp = pp
-        if (vals["stiffness"], vals["damping"]) != (ranges["stiffness"][0],
-                                                    ranges["damping"][0]):
-            sp = self._scene0["sp_par"].copy()
-            sp[SP_KS], sp[SP_KD] = vals["stiffness"], vals["damping"]
-            start.sp_par = sp
-        if vals["friction"] != ranges["friction"][0]:
-            planes = self._scene0["planes"].copy()
-            planes[:, PL_KF] = vals["friction"]
-            start.planes = planes
+        start.scene = {key: opts[key] if key in opts else draw(rng, rr)
+                       for key, rr in ranges.items()}
         return start
+
+    def scene_defaults(self) -> dict[str, float]:
+        """The constructed values of the scene parameters this task's starts may draw (the
+        low ends of its ``ranges``), put back in a copy whose earlier episode drew others."""
+        ranges: dict[str, tuple[float, float]] = getattr(self, "ranges", {})
+        return {key: lo for key, (lo, _) in ranges.items()}
 
     def apply_start(self, batch: BatchSystem, b: int, start: Start, target: np.ndarray,
                     randomised: np.ndarray, task: np.ndarray) -> None:
         """Write ``start`` into copy ``b`` of ``batch``, row ``b`` of ``target`` and row ``b``
         of the task state ``task`` ``(B, task_state_size)`` (zeros unless ``start.task``).
 
-        ``randomised[b]`` records whether copy b's scene arrays were replaced by an earlier start
-        (then the defaults are restored when ``start`` has none).
+        ``randomised[b]`` records whether copy b's scene parameters were drawn by an earlier
+        start (then ``scene_defaults`` are put back when ``start`` draws none).
         """
         batch.reset_copy(b, start.x, start.v, 0.0)
         batch.ctrl[b] = 0.0
-        custom = False
-        for name in SCENE_ARRAYS:
-            value = getattr(start, name)
-            if value is not None:
-                getattr(batch, name)[b] = value
-                custom = True
-            elif randomised[b]:
-                getattr(batch, name)[b] = self._scene0[name]
-        randomised[b] = custom
+        if start.scene is not None:
+            apply_scene(batch, b, start.scene)
+        elif randomised[b]:
+            apply_scene(batch, b, self.scene_defaults())
+        randomised[b] = start.scene is not None
         target[b] = start.target
         task[b] = 0.0 if start.task is None else start.task
 
@@ -310,11 +319,11 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"{name} must be finite, got {action!r}; the environment state is "
                              "unchanged")
 
-    def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
-        """Why a copy with particle parameters ``pp`` and spring parameters ``sp_par`` (layout of
-        :mod:`sim.kernels.layout`) diverged, naming the stability bound (``stability_note``)."""
-        ks = float(sp_par[SP_KS].max()) if sp_par.shape[1] else 0.0
-        m = float(pp[PP_M].min())
+    def divergence_message(self, batch: BatchSystem, b: int) -> str:
+        """Why copy ``b`` of ``batch`` diverged, naming the stability bound of its stiffest
+        spring and lightest particle (``stability_note``)."""
+        ks = float(batch.spring_stiffness[b].max()) if batch.spring_stiffness.shape[1] else 0.0
+        m = float(batch.m[b].min())
         return ("the physics diverged and the episode was truncated: "
                 + stability_note(self.integrator, self._h, ks, m))
 
@@ -352,7 +361,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._observe_step()
         reward, r_dist, r_ctrl, r_succ, dist, succ, *extra = self._out[0].tolist()
         if diverged:
-            warnings.warn(self.divergence_message(self._batch.pp[0], self._batch.sp_par[0]),
+            warnings.warn(self.divergence_message(self._batch, 0),
                           PhysicsDivergenceWarning, stacklevel=2)
         info = {"reward_dist": r_dist, "reward_ctrl": r_ctrl, "reward_success": r_succ,
                 "distance": dist, "is_success": succ > 0.0, "diverged": diverged,
@@ -380,9 +389,9 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     def _draw_background(self, canvas: Canvas) -> None:
         """Static parts of the frame: planes, and fields in subclasses."""
         up = self.system.dim - 1
-        for row in self._scene0["planes"]:
-            p = np.array([row[PL_P], row[PL_P + up]])
-            nrm = np.array([row[PL_N], row[PL_N + up]])
+        for plane in self.system.planes:
+            p = plane.point[[0, up]]
+            nrm = plane.normal[[0, up]]
             if np.linalg.norm(nrm) > 1e-9:
                 canvas.half_plane(p, nrm, GROUND, canvas.background)
         canvas.clear()

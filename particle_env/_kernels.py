@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from sim.kernels._cache import guard_caches
+from sim.cache import guard_caches
 
 # before the kernels below are decorated: drop the package's cached kernels from the folder numba
 # uses (in-tree, NUMBA_CACHE_DIR or, for a read-only install, the user-wide one) if compiled from

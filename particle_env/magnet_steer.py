@@ -411,7 +411,7 @@ class MagnetSteerEnv(ActuatedEnv):
         return Start(x=np.array([pos], dtype=np.float64), v=v,
                      target=task[T_WAYPOINTS:T_WAYPOINTS + 2].copy(), task=task)
 
-    def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
+    def divergence_message(self, batch: BatchSystem, b: int) -> str:
         """Why a copy diverged: the substep against ``stable_dt`` at the full field."""
         omega = abs(self.charge) * self.max_field / self.mass
         return (f"the physics diverged and the episode was truncated: the gyrofrequency at the "

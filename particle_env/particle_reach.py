@@ -8,7 +8,6 @@ import numpy as np
 
 import sim
 from sim import validate as ck
-from sim.kernels.layout import PP_DRAG, PP_M, PP_MINV
 
 from ._base import Check, ParticleEnv, Start, draw, uniform_param
 from .vector import ParticleVectorEnv
@@ -113,10 +112,11 @@ class ParticleReachEnv(ParticleEnv):
         m, k = opts.get("mass", m), opts.get("drag", k)
         start = Start(x=x, v=np.zeros((1, 2)), target=opts.get("target", target))
         if (m, k) != (self.mass_range[0], self.drag_range[0]):
-            pp = self._scene0["pp"].copy()
-            pp[PP_M], pp[PP_MINV], pp[PP_DRAG] = m, 1.0 / m, k
-            start.pp = pp
+            start.scene = {"mass": m, "drag": k}
         return start
+
+    def scene_defaults(self) -> dict[str, float]:
+        return {"mass": self.mass_range[0], "drag": self.drag_range[0]}
 
 
 class ParticleReachVectorEnv(ParticleVectorEnv):

@@ -14,6 +14,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
@@ -21,17 +22,22 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from . import _kernels as kern
 from .vector import ParticleVectorEnv
 
 
 class SB3VecEnv(VecEnv):
-    """SB3 view of ``venv`` (its autoreset mode is bypassed: copies reset in the same step)."""
+    """SB3 view of ``venv``, a native vector env made with ``autoreset_mode=SAME_STEP`` (SB3
+    resets a finished copy in the same step), through its public ``step`` and ``reset``."""
 
     def __init__(self, venv: ParticleVectorEnv) -> None:
         if not isinstance(venv, ParticleVectorEnv):
             raise TypeError(f"SB3VecEnv wraps a particle_env vector env, got {venv!r}")
+        if venv.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnv needs a vector env made with autoreset_mode="
+                             f"AutoresetMode.SAME_STEP (SB3 resets in the same step), got "
+                             f"{venv.autoreset_mode}; make_sb3_vec_env makes one")
         self.venv = venv
+        self._info_keys = venv.proto.info_keys
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self.render_mode = venv.render_mode
         self._actions: np.ndarray | None = None
@@ -49,22 +55,21 @@ class SB3VecEnv(VecEnv):
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
-        venv = self.venv
-        reward, terminated, truncated, diverged = venv._advance(self._actions)
-        venv._warn(diverged)
-        out = venv._out
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
-        success = out[:, kern.OUT_IS_SUCCESS] > 0.0
+        extra = [(key, info[key].tolist()) for key in self._info_keys]
         infos: list[dict[str, Any]] = [
             {"is_success": bool(s), "TimeLimit.truncated": bool(tr and not te),
              "diverged": bool(dv), "distance": float(dist)}
-            for s, te, tr, dv, dist in zip(success, terminated, truncated, diverged,
-                                           out[:, kern.OUT_DISTANCE], strict=True)]
+            for s, te, tr, dv, dist in zip(info["is_success"], terminated, truncated,
+                                           info["diverged"], info["distance"], strict=True)]
+        for key, values in extra:  # the task's own numbers (``info_keys``)
+            for row, value in zip(infos, values, strict=True):
+                row[key] = value
         for b in np.flatnonzero(dones):
-            infos[b]["terminal_observation"] = venv._obs[b].copy()
-            venv._reset_copy(int(b))
+            infos[b]["terminal_observation"] = info["final_obs"][b]
             self.reset_infos[b] = {}
-        return venv._obs.copy(), reward.astype(np.float32), dones, infos
+        return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
         self.venv.close()
@@ -95,7 +100,7 @@ def make_sb3_vec_env(env_id: str, n_envs: int = 1, seed: int | None = None,
     """``gymnasium.make_vec(env_id, n_envs, vectorization_mode="vector_entry_point", **kwargs)``
     adapted for SB3; ``seed`` applies at the first ``reset``."""
     venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
-                        **kwargs)
+                        autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
     env = SB3VecEnv(venv.unwrapped)  # type: ignore[arg-type]
     if seed is not None:
         env.seed(seed)

@@ -444,7 +444,7 @@ class TornadoHerdEnv(ActuatedEnv):
         return Start(x=x, v=np.zeros((n, 3)), target=np.array([goal[0], goal[1], 0.0]),
                      task=task)
 
-    def divergence_message(self, pp: np.ndarray, sp_par: np.ndarray) -> str:
+    def divergence_message(self, batch: BatchSystem, b: int) -> str:
         """Why a copy diverged: the substep against the drag's stable step."""
         rate = self.drag / self.mass
         return (f"the physics diverged and the episode was truncated: the drag rate drag / mass "

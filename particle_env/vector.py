@@ -140,7 +140,7 @@ class ParticleVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         self.apply_actions(actions)
         bad = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
-        diverged = self.batch._status != 0 if bad else np.zeros(self.num_envs, dtype=bool)
+        diverged = self.batch.status != 0 if bad else np.zeros(self.num_envs, dtype=bool)
         self.proto.observe(self.batch.Y, self._target, self._act, self._task, self._obs,
                            self._out, True)
         self._steps += 1
@@ -173,7 +173,7 @@ class ParticleVectorEnv(VectorEnv):
         if diverged.any():
             idx = np.flatnonzero(diverged)
             b = int(idx[0])
-            msg = self.proto.divergence_message(self.batch.pp[b], self.batch.sp_par[b])
+            msg = self.proto.divergence_message(self.batch, b)
             warnings.warn(f"copies {idx.tolist()}: {msg}", PhysicsDivergenceWarning,
                           stacklevel=3)
 

@@ -9,7 +9,6 @@ import numpy as np
 
 import sim
 from sim import validate as ck
-from sim.kernels.layout import PP_QB, VX_MAG
 
 from ._base import Check, ParticleEnv, Start, draw, uniform_param
 from .vector import ParticleVectorEnv
@@ -128,15 +127,12 @@ class VortexNavEnv(ParticleEnv):
         mag = draw(rng, self.vortex_range)
         B, mag = opts.get("field", B), opts.get("vortex_strength", mag)
         start = Start(x=x, v=np.zeros((1, 2)), target=opts.get("target", target))
-        if B != self.field_range[0]:
-            pp = self._scene0["pp"].copy()
-            pp[PP_QB + 2] = self.charge * B
-            start.pp = pp
-        if mag != self.vortex_range[0]:
-            vort = self._scene0["vort"].copy()
-            vort[:, VX_MAG] = mag
-            start.vort = vort
+        if (B, mag) != (self.field_range[0], self.vortex_range[0]):
+            start.scene = {"field": B, "vortex_strength": mag}
         return start
+
+    def scene_defaults(self) -> dict[str, float]:
+        return {"field": self.field_range[0], "vortex_strength": self.vortex_range[0]}
 
     def _draw_background(self, canvas: Any) -> None:
         """Shade the swirl strength |f| = m / R_c and mark the magnetic field's direction."""

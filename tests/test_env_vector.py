@@ -147,7 +147,10 @@ def test_sb3_adapter_equals_dummy_vec_env(env_id: str) -> None:
 
 
 def test_ppo_smoke_on_native_vector_env() -> None:
-    venv = VecMonitor(SB3VecEnv(make_vec(IDS[1]).unwrapped))
+    with pytest.raises(ValueError, match=r"autoreset_mode=AutoresetMode\.SAME_STEP"):
+        SB3VecEnv(make_vec(IDS[1]).unwrapped)  # SB3 resets in the same step
+    same = make_vec(IDS[1], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    venv = VecMonitor(SB3VecEnv(same.unwrapped))
     model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=256)
     assert model.num_timesteps >= 256
