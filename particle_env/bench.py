@@ -2,8 +2,9 @@
 
 ``python -m particle_env.bench [--quick]`` prints env steps per second (medians over rounds in
 which every measurement runs once, in turn: see ``sim.bench.timing``) for
-a single env of each task, the native ChainReach vector env at N = 1, 64, 256, 1024 and the
-ChainLift, RopeShape and ClothFold (picker tasks) ones at N = 64, 256, the bare batched
+a single env of each task, the native ChainReach vector env at N = 1, 64, 256, 1024, the
+ChainLift, RopeShape and ClothFold (picker tasks) ones at N = 64, 256, those of the tasks
+controlled through a field (TornadoHerd, MagnetSteer, SoftWalker) at N = 256, the bare batched
 simulation each runs on, the vector env's overhead over it, Reacher-v5 (single and
 ``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make`` time with a cold and a
 warm numba cache. Actions are drawn beforehand from a numpy Generator.
@@ -29,6 +30,10 @@ VECTOR_NS = (1, 64, 256, 1024)
 LIFT_NS = (64, 256)  # ChainLift-v0's vector env
 ROPE_NS = (64, 256)  # RopeShape-v0's vector env
 CLOTH_NS = (64, 256)  # ClothFold-v0's vector env (144 particles, implicit Euler: slow)
+FIELD_N = 256  # the field-controlled tasks' vector envs
+#: each field-controlled task's target: vector env at N = 256 / sync Reacher-v5 at N = 64
+FIELD_TARGETS = {"particle_env/TornadoHerd-v0": 5.0, "particle_env/MagnetSteer-v0": 20.0,
+                 "particle_env/SoftWalker-v0": 10.0}
 MAKE_SNIPPET = """
 import time
 t = time.perf_counter()
@@ -128,10 +133,11 @@ def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
     return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
 
 
-def picker_vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
-                                                                   Callable[[], float]]:
-    """``vector_timers`` for a picker task: the vector env under random picker actions, and
-    the bare batched sim (the physics alone, no pickers) from the same start states."""
+def actuated_vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
+                                                                     Callable[[], float]]:
+    """``vector_timers`` for a task actuated otherwise than by control forces (pickers, a
+    field): the vector env under random actions, and the bare batched sim (the physics alone,
+    the scene as it starts) from the same start states."""
     import gymnasium as gym
 
     from sim.batch import BatchSystem
@@ -192,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     timers: dict[object, Callable[[], float]] = {}
     lift = particle_env.CHAIN_LIFT_ID
     rope = particle_env.ROPE_SHAPE_ID
-    for env_id in (*particle_env.FORCE_ENV_IDS, rope):
+    fields = particle_env.FIELD_ENV_IDS
+    for env_id in (*particle_env.FORCE_ENV_IDS, rope, *fields):
         timers["single", env_id] = single_env_timer(env_id, steps)
     for n in VECTOR_NS:
         # about the same number of env steps (and seconds) per sample at every N
@@ -203,12 +210,17 @@ def main(argv: list[str] | None = None) -> int:
         timers["vector", lift, n], timers["bare", lift, n] = vector_timers(lift, n, calls)
     for n in ROPE_NS:
         calls = max(min(env_steps // n, steps // 5), 5)
-        timers["vector", rope, n], timers["bare", rope, n] = picker_vector_timers(rope, n, calls)
+        timers["vector", rope, n], timers["bare", rope, n] = actuated_vector_timers(rope, n,
+                                                                                    calls)
+    for env_id in fields:
+        calls = max(min(env_steps // FIELD_N, steps // 5), 5)
+        timers["vector", env_id], timers["bare", env_id] = actuated_vector_timers(
+            env_id, FIELD_N, calls)
     cloth = particle_env.CLOTH_FOLD_ID
     # a ClothFold step costs ~1,000x a ChainReach one: a few calls per sample
     timers["single", cloth] = single_env_timer(cloth, 20 if args.quick else 50)
     for n in CLOTH_NS:
-        timers["vector", cloth, n], timers["bare", cloth, n] = picker_vector_timers(
+        timers["vector", cloth, n], timers["bare", cloth, n] = actuated_vector_timers(
             cloth, n, 2 if args.quick else 3)
     reacher = reacher_timers(steps // 4, 20)
     if reacher is not None:
@@ -219,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
         return statistics.median(rates[key])
 
     rows: list[tuple[str, str, str]] = []
-    for env_id in (*particle_env.FORCE_ENV_IDS, rope):
+    for env_id in (*particle_env.FORCE_ENV_IDS, rope, *fields):
         rows.append((f"single {env_id.split('/')[1]}", f"{med(('single', env_id)):,.0f}", ""))
     for n in VECTOR_NS:
         overhead = paired_ratio(rates["bare", n], rates["vector", n]) - 1
@@ -239,6 +251,12 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((f"vector ClothFold N={n}", f"{med(('vector', cloth, n)):,.0f}",
                      f"random actions; bare sim (physics only, cloth at rest) "
                      f"{med(('bare', cloth, n)):,.0f}/s"))
+    for env_id in fields:
+        overhead = paired_ratio(rates["bare", env_id], rates["vector", env_id]) - 1
+        rows.append((f"vector {env_id.split('/')[1].removesuffix('-v0')} N={FIELD_N}",
+                     f"{med(('vector', env_id)):,.0f}",
+                     f"bare sim (physics only) {med(('bare', env_id)):,.0f}/s, overhead "
+                     f"{overhead:+.0%}"))
     ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), 7)
     rows.append(("bare sim N=1024, prange", f"{par:,.0f}",
                  f"{threads} threads, back to back; serial {ser:,.0f}/s ({par / ser:.2f}x)"))
@@ -260,6 +278,11 @@ def main(argv: list[str] | None = None) -> int:
         cloth_ratio = paired_ratio(rates["vector", cloth, 256], rates["reacher", 64])
         rows.append(("  ClothFold N=256 / sync Reacher N=64", f"{cloth_ratio:.2f}x",
                      "(target >= 1)"))
+        for env_id, target in FIELD_TARGETS.items():
+            ratio = paired_ratio(rates["vector", env_id], rates["reacher", 64])
+            name = env_id.split("/")[1].removesuffix("-v0")
+            rows.append((f"  {name} N={FIELD_N} / sync Reacher N=64", f"{ratio:.1f}x",
+                         f"(target >= {target:g})"))
     if args.quick:
         rows.append(("first make, cold / warm cache", "skipped", "(--quick)"))
     else:

@@ -45,4 +45,9 @@ def test_env_bench_quick_report_has_every_row(capsys: pytest.CaptureFixture[str]
         assert int(row.group(1).replace(",", "")) > 0
     for env in ("ParticleReach-v0", "ChainReach-v0", "VortexNav-v0"):
         assert re.search(rf"^single {env}\s+[\d,]+", text, flags=re.M), env
+    for env_id in bench.FIELD_TARGETS:
+        name = env_id.split("/")[1]
+        assert re.search(rf"^single {name}\s+[\d,]+", text, flags=re.M), name
+        assert re.search(rf"^vector {name.removesuffix('-v0')} N=256\s+[\d,]+\s+bare sim",
+                         text, flags=re.M), name
     assert "medians over 5 rounds" in text
