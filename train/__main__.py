@@ -19,6 +19,7 @@ import json
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,8 @@ from .config import config_path, load_config, model_kwargs
 from .vec import full_id, make_env, short_id, timer_of
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+ENGINES = ("sb3", "rllib")
+RLLIB_ONLY = ("env_runners", "envs_per_runner", "address")
 
 
 @dataclass
@@ -65,6 +68,16 @@ class Args:
     """JSON object of env constructor arguments, merged over the config's"""
     eval_episodes: int | None = None
     """episodes of the final ``train.evaluate`` run (default 100, 4 with --quick; 0: skip)"""
+    eval_freq: int | None = None
+    """total env steps between periodic evaluations (default: the config's)"""
+    engine: str = "sb3"
+    """sb3 (Stable-Baselines3, the default) or rllib (Ray RLlib, local or on a cluster)"""
+    env_runners: int | None = None
+    """rllib: env runners sampling in parallel, each its own process (default: the config's)"""
+    envs_per_runner: int | None = None
+    """rllib: copies of the native vector env in each env runner (default: the config's)"""
+    address: str | None = None
+    """rllib: the Ray cluster to join ("auto" or host:port); default: start one here"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -83,6 +96,17 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = Args(**vars(ns))
     if args.algo not in ALGOS:
         p.error(f"--algo must be one of {sorted(ALGOS)}, got {args.algo!r}")
+    if args.engine not in ENGINES:
+        p.error(f"--engine must be one of {ENGINES}, got {args.engine!r}")
+    if args.engine == "sb3":
+        given = [f.name for f in dataclasses.fields(Args)
+                 if f.name in RLLIB_ONLY and getattr(args, f.name) is not None]
+        if given:
+            flags = ", ".join("--" + name.replace("_", "-") for name in given)
+            p.error(f"{flags} apply to --engine rllib only")
+    elif args.n_envs is not None:
+        p.error("--n-envs applies to --engine sb3; RLlib runs take --env-runners and "
+                "--envs-per-runner")
     return args
 
 
@@ -114,6 +138,23 @@ class SaveNormalizeCallback(BaseCallback):
         return True
 
 
+class ReportCallback(BaseCallback):
+    """After each periodic evaluation, pass its numbers to ``report`` (a sweep's trial)."""
+
+    def __init__(self, report: Callable[[dict[str, float]], None]) -> None:
+        super().__init__()
+        self.report = report
+
+    def _on_step(self) -> bool:
+        parent = self.parent
+        assert isinstance(parent, EvalCallback)
+        success = parent.evaluations_successes[-1] if parent.evaluations_successes else []
+        self.report({"timesteps": float(self.num_timesteps),
+                     "success_rate": float(np.mean(success)) if len(success) else 0.0,
+                     "mean_return": float(parent.last_mean_reward)})
+        return True
+
+
 def git_commit() -> str | None:
     """The repository's HEAD commit (for the record in config.json), if known."""
     try:
@@ -134,8 +175,15 @@ def quick_overrides(cfg: dict[str, Any], algo: str) -> None:
         m.update(learning_starts=32, batch_size=32, buffer_size=1_000)
 
 
-def train(args: Args) -> Path:
-    """Train one model; returns the run folder."""
+def train(args: Args, overrides: dict[str, Any] | None = None,
+          report: Callable[[dict[str, float]], None] | None = None) -> Path:
+    """Train one model; returns the run folder. ``overrides`` replace entries of the config's
+    ``model`` table (a sweep's sample); ``report`` gets each periodic evaluation's numbers
+    (``timesteps``, ``success_rate``, ``mean_return``)."""
+    if args.engine == "rllib":
+        from .rllib_engine import train_rllib
+
+        return train_rllib(args, overrides, report)
     env_name = short_id(args.env)
     cfg_file = Path(args.config) if args.config else config_path(env_name)
     cfg = load_config(cfg_file, args.algo)
@@ -145,8 +193,12 @@ def train(args: Args) -> Path:
         cfg["timesteps"] = args.timesteps
     if args.n_envs is not None:
         cfg["n_envs"] = args.n_envs
+    if args.eval_freq is not None:
+        cfg["eval_freq"] = args.eval_freq
     if args.env_kwargs:
         cfg["env_kwargs"] = {**cfg["env_kwargs"], **json.loads(args.env_kwargs)}
+    if overrides:
+        cfg["model"] = {**cfg["model"], **overrides}
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run = Path(args.out) / f"{env_name}-{args.algo}-{args.seed}-{stamp}"
@@ -179,7 +231,9 @@ def train(args: Args) -> Path:
                            log_path=str(run), best_model_save_path=str(run),
                            deterministic=True, verbose=0,
                            callback_on_new_best=SaveNormalizeCallback(
-                               run / "best_vecnormalize.pkl"))
+                               run / "best_vecnormalize.pkl"),
+                           callback_after_eval=None if report is None else ReportCallback(
+                               report))
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=cfg["timesteps"], callback=eval_cb,
                 progress_bar=args.progress)

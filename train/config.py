@@ -1,5 +1,7 @@
 """Per-env hyperparameters, RL Zoo style: one TOML file per env under ``train/configs/`` with a
-table per algorithm. Keys of a table:
+table per algorithm (``[ppo]``, ``[sac]``; RLlib's in ``[rllib_ppo]``, ``[rllib_sac]``, see
+``train.rllib_engine``; a sweep's search space in ``[sweep]``, see ``train.sweep``). Keys of an
+SB3 table:
 
 - ``n_envs``, ``timesteps``: defaults for ``--n-envs`` and ``--timesteps``.
 - ``eval_freq`` (total env steps between evaluations), ``eval_episodes``, ``eval_envs``.
@@ -36,14 +38,19 @@ def config_path(env: str) -> Path:
     return CONFIG_DIR / f"{env}.toml"
 
 
-def load_config(path: Path, algo: str) -> dict[str, Any]:
-    """The ``[algo]`` table of ``path`` over ``DEFAULTS`` (a plain, JSON-serialisable dict)."""
+def load_table(path: Path, name: str) -> dict[str, Any]:
+    """The table ``[name]`` of the TOML file ``path`` (``KeyError`` naming the tables it has)."""
     with open(path, "rb") as fh:
         tables = tomllib.load(fh)
-    if algo not in tables:
-        raise KeyError(f"{path} has no [{algo}] table; it has {sorted(tables)}")
+    if name not in tables:
+        raise KeyError(f"{path} has no [{name}] table; it has {sorted(tables)}")
+    return copy.deepcopy(tables[name])
+
+
+def load_config(path: Path, algo: str) -> dict[str, Any]:
+    """The ``[algo]`` table of ``path`` over ``DEFAULTS`` (a plain, JSON-serialisable dict)."""
     cfg = copy.deepcopy(DEFAULTS)
-    cfg.update(copy.deepcopy(tables[algo]))
+    cfg.update(load_table(path, algo))
     return cfg
 
 

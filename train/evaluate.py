@@ -1,5 +1,6 @@
-"""``python -m train.evaluate RUN_OR_MODEL``: score a trained policy against a random policy and
-the scripted controller of :mod:`train.controllers` on the same fixed seeds.
+"""``python -m train.evaluate RUN_OR_MODEL``: score a trained policy (an SB3 run or model, or an
+RLlib run) against a random policy and the scripted controller of :mod:`train.controllers` on
+the same fixed seeds.
 
 Episode ``i`` of every policy starts from ``reset(seed=seed + i)`` (copy ``i`` of one native
 vector env), so the three rows of the table face the same starts and the numbers repeat
@@ -33,8 +34,13 @@ EVAL_SEED = 1_000_000  # far from the training (seed + i) and EvalCallback (seed
 
 def resolve(path: str | Path) -> tuple[Path, Path | None, dict[str, Any]]:
     """``(model.zip, VecNormalize stats or None, run config)`` of a run folder or model file;
-    the stats of ``X_model.zip``/``model.zip`` are ``X_vecnormalize.pkl``/``vecnormalize.pkl``."""
+    the stats of ``X_model.zip``/``model.zip`` are ``X_vecnormalize.pkl``/``vecnormalize.pkl``.
+    An RLlib run folder (``train.rllib_engine``) gives ``(its checkpoint/, None, config)``."""
     p = Path(path)
+    if p.is_dir() and (p / "checkpoint").is_dir() and not (p / "model.zip").exists():
+        cfg_file = p / "config.json"
+        return p / "checkpoint", None, json.loads(cfg_file.read_text()) if cfg_file.exists() \
+            else {}
     model = p / "model.zip" if p.is_dir() else p
     if not model.exists():
         raise FileNotFoundError(f"no model at {model}")
@@ -193,7 +199,12 @@ def evaluate(path: str | Path, episodes: int = 100, seed: int = EVAL_SEED,
     algo = cfg.get("args", {}).get("algo")
     out_dir = Path(out) if out is not None else model_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    trained = load_policy(model_path, stats_path, env_id, env_kwargs, algo)
+    if cfg.get("engine") == "rllib" or model_path.name == "checkpoint":
+        from .rllib_engine import load_policy as load_rllib_policy
+
+        trained = load_rllib_policy(model_path)
+    else:
+        trained = load_policy(model_path, stats_path, env_id, env_kwargs, algo)
     torch.set_num_threads(1)  # an env on numba's OpenMP pool would have reset it
     space = gym.make(env_id, **env_kwargs).action_space
     policies: dict[str, Policy] = {"trained": trained, "random": random_policy(space, seed)}
