@@ -154,9 +154,16 @@ def test_whole_batch_changes_write_what_the_constructors_would(d: int) -> None:
 
 
 def test_changing_parameters_compiles_nothing_new() -> None:
+    """Rest lengths, fields, a tornado's axis and strength, planes and drag change between
+    steps without a new compiled signature."""
     ps = hanging()
     ps.add(sim.MagneticField(0.5))
     batch = BatchSystem(hanging().add(sim.MagneticField(0.5)), 2)
+    x3 = np.array([[0.5, 0.0, 0.0]])
+    storm = BatchSystem(sim.ParticleSystem(x3).add(
+        sim.Tornado((0.0, 0.0, 0.0)), sim.ViscousDrag(0.1),
+        sim.Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))), 2)
+    storm.advance(1e-3, 10, "rk4")
     ps.run(0.01, 1e-3)
     batch.advance(1e-3, 10, "rk4")
     before = (len(kint.advance.signatures), len(kbatch.advance_batch.signatures))
@@ -166,8 +173,13 @@ def test_changing_parameters_compiles_nothing_new() -> None:
         batch.set_springs([0, 1], [0, 0], rest=1.0 + 0.1 * k)
         batch.set_magnetic_field(1, 0.2 * k)
         batch.set_magnetic_field([0, 1], [0.3 * k, -0.1 * k])
+        storm.set_vortex([0, 1], 0, center=[[0.1 * k, 0.0, 0.0], [0.0, 0.1 * k, 0.0]],
+                         magnitude=[1.0 + k, 2.0])
+        storm.set_planes(1, friction=0.1 * k)
+        storm.set_drag(0, 0.1 + k)
         ps.run(0.01, 1e-3)
         batch.advance(1e-3, 10, "rk4")
+        storm.advance(1e-3, 10, "rk4")
     assert (len(kint.advance.signatures), len(kbatch.advance_batch.signatures)) == before
 
 

@@ -131,6 +131,22 @@ def test_run_on_two_nodes_samples_on_both_and_writes_its_folder(cluster: Cluster
     assert (run / "episodes.gif").read_bytes()[:6] == b"GIF89a"
 
 
+def test_sac_quick_run_trains_and_evaluates(cluster: Cluster, tmp_path: Path) -> None:
+    run = train(Args(env=ENV, engine="rllib", algo="sac", quick=True, out=str(tmp_path),
+                     progress=False, eval_episodes=0))
+    assert json.loads((run / "summary.json").read_text())["algo"] == "sac"
+    results = evaluate(run, episodes=2, gif_episodes=0)
+    assert results["policies"]["trained"]["episodes"] == 2
+
+
+def test_a_config_without_the_engines_table_is_a_clear_error(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from train.__main__ import main
+
+    assert main(["--engine", "rllib", "--algo", "sac", "--env", "ChainReach-v0"]) == 2
+    assert "has no [rllib_sac] table" in capsys.readouterr().err
+
+
 def test_two_trial_sweep_writes_its_table(cluster: Cluster, tmp_path: Path) -> None:
     folder = sweep(ENV, "sb3", "ppo", num_samples=2, quick=True, out=str(tmp_path))
     with open(folder / "results.csv", newline="") as fh:

@@ -274,7 +274,11 @@ def train(args: Args, overrides: dict[str, Any] | None = None,
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m train``: train, then evaluate against the baselines."""
     args = parse_args(argv)
-    run = train(args)
+    try:
+        run = train(args)
+    except KeyError as exc:  # a config file without the engine's and algorithm's table
+        print(f"python -m train: error: {exc.args[0]}", file=sys.stderr)
+        return 2
     episodes = args.eval_episodes if args.eval_episodes is not None else (
         4 if args.quick else 100)
     if episodes > 0:
