@@ -220,7 +220,9 @@ class ParticleVectorEnv(VectorEnv):
                      for b in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
-        self.proto.close()
+        proto = getattr(self, "proto", None)  # None if the constructor refused its arguments
+        if proto is not None:
+            proto.close()
 
     def __getstate__(self) -> dict[str, Any]:
         b = self.batch
