@@ -85,3 +85,42 @@ def assert_human_mode_runs(env_id: str) -> None:
     env.reset(seed=0)
     env.step(env.action_space.sample())
     env.close()
+
+
+def assert_vector_pickle_continues(venv: Any, obs: np.ndarray,
+                                   policy: Callable[[np.ndarray], np.ndarray],
+                                   steps: int) -> Any:
+    """Pickle the native vector env ``venv`` (unwrapped) mid-episode, at observations ``obs``,
+    and step it and its clone ``steps`` times with ``policy``: task states, observations,
+    rewards and flags must agree bitwise, through any autoresets. Returns the clone."""
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(venv))
+    assert np.array_equal(clone._task, venv._task)
+    o2 = obs
+    for _ in range(steps):
+        obs, r, te, tr, _ = venv.step(policy(obs))
+        o2, r2, te2, tr2, _ = clone.step(policy(o2))
+        assert np.array_equal(obs, o2) and np.array_equal(r, r2)
+        assert np.array_equal(te, te2) and np.array_equal(tr, tr2)
+    return clone
+
+
+def assert_pickle_continues_to_success(env: gym.Env, obs: np.ndarray,
+                                       policy: Callable[[np.ndarray], np.ndarray]) -> gym.Env:
+    """Pickle the single env ``env`` mid-episode, at observation ``obs``, and step it and its
+    clone with ``policy`` (which must solve the episode) on to the success: task states,
+    observations, rewards and flags agree bitwise, and so do their next resets. Returns the
+    clone (made before the steps)."""
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(env))
+    assert np.array_equal(clone.unwrapped.task_state, env.unwrapped.task_state)
+    o2, te = obs, False
+    while not te:
+        obs, r, te, tr, _ = env.step(policy(obs))
+        o2, r2, te2, tr2, _ = clone.step(policy(o2))
+        assert np.array_equal(obs, o2) and (r, te, tr) == (r2, te2, tr2)
+        assert not tr
+    assert np.array_equal(env.reset()[0], clone.reset()[0])
+    return clone

@@ -6,13 +6,18 @@ divergence, and that the task is solvable by the scripted gait but not by chance
 from __future__ import annotations
 
 import os
-import pickle
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from env_checks import assert_human_mode_runs, assert_seeded_runs_repeat, vector_matches_singles
+from env_checks import (
+    assert_human_mode_runs,
+    assert_pickle_continues_to_success,
+    assert_seeded_runs_repeat,
+    assert_vector_pickle_continues,
+    vector_matches_singles,
+)
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -310,15 +315,7 @@ def test_pickle_mid_stride_continues_identically() -> None:
     obs, _ = env.reset(seed=1_000_000)
     for _ in range(40):
         obs = env.step(scripted(obs))[0]
-    clone = pickle.loads(pickle.dumps(env))
-    assert np.array_equal(clone.unwrapped.task_state, env.unwrapped.task_state)
-    o2, te = obs, False
-    while not te:  # on to the goal (the scripted gait reaches it), in both alike
-        obs, r, te, tr, _ = env.step(scripted(obs))
-        o2, r2, te2, tr2, _ = clone.step(scripted(o2))
-        assert np.array_equal(obs, o2) and (r, te, tr) == (r2, te2, tr2)
-        assert not tr
-    assert np.array_equal(env.reset()[0], clone.reset()[0])
+    assert_pickle_continues_to_success(env, obs, scripted)  # on to a success, alike
 
 
 def test_vector_env_pickles_mid_episode() -> None:
@@ -326,14 +323,7 @@ def test_vector_env_pickles_mid_episode() -> None:
     obs, _ = venv.reset(seed=7)
     for _ in range(30):
         obs = venv.step(SCRIPTED(obs).astype(np.float32))[0]
-    clone = pickle.loads(pickle.dumps(venv))
-    assert np.array_equal(clone._task, venv._task)
-    o2 = obs
-    for _ in range(15):
-        obs, r, te, tr, _ = venv.step(SCRIPTED(obs).astype(np.float32))
-        o2, r2, te2, tr2, _ = clone.step(SCRIPTED(o2).astype(np.float32))
-        assert np.array_equal(obs, o2) and np.array_equal(r, r2)
-        assert np.array_equal(te, te2) and np.array_equal(tr, tr2)
+    assert_vector_pickle_continues(venv, obs, lambda o: SCRIPTED(o).astype(np.float32), 15)
 
 
 def _pixels(frame: np.ndarray, colour: tuple[int, ...]) -> np.ndarray:

@@ -13,7 +13,13 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from env_checks import assert_human_mode_runs, assert_seeded_runs_repeat, vector_matches_singles
+from env_checks import (
+    assert_human_mode_runs,
+    assert_pickle_continues_to_success,
+    assert_seeded_runs_repeat,
+    assert_vector_pickle_continues,
+    vector_matches_singles,
+)
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -329,16 +335,9 @@ def test_pickle_mid_episode_continues_identically() -> None:
         obs, _, terminated, truncated, _ = env.step(scripted(obs))
         assert not (terminated or truncated)
     assert env.unwrapped.task_state[th.T_MAG] > 0.0
-    clone = pickle.loads(pickle.dumps(env))
-    assert np.array_equal(clone.unwrapped.task_state, env.unwrapped.task_state)
+    clone = pickle.loads(pickle.dumps(env))  # carries the scene the actions set
     assert np.array_equal(clone.unwrapped._batch.vort, env.unwrapped._batch.vort)
-    o2, te = obs, False
-    while not te:  # on to a success (the scripted controller solves this seed), in both alike
-        obs, r, te, tr, _ = env.step(scripted(obs))
-        o2, r2, te2, tr2, _ = clone.step(scripted(o2))
-        assert np.array_equal(obs, o2) and (r, te, tr) == (r2, te2, tr2)
-        assert not tr
-    assert np.array_equal(env.reset()[0], clone.reset()[0])
+    assert_pickle_continues_to_success(env, obs, scripted)  # on to a success, alike
 
 
 def test_vector_env_pickles_mid_episode() -> None:
@@ -346,14 +345,7 @@ def test_vector_env_pickles_mid_episode() -> None:
     obs, _ = venv.reset(seed=7)
     for _ in range(60):
         obs = venv.step(SCRIPTED(obs))[0]
-    clone = pickle.loads(pickle.dumps(venv))
-    assert np.array_equal(clone._task, venv._task)
-    o2 = obs
-    for _ in range(30):
-        obs, r, te, tr, _ = venv.step(SCRIPTED(obs))
-        o2, r2, te2, tr2, _ = clone.step(SCRIPTED(o2))
-        assert np.array_equal(obs, o2) and np.array_equal(r, r2)
-        assert np.array_equal(te, te2) and np.array_equal(tr, tr2)
+    assert_vector_pickle_continues(venv, obs, SCRIPTED, 30)
 
 
 def _pixels(frame: np.ndarray, colour: tuple[int, ...]) -> np.ndarray:
