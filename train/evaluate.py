@@ -103,7 +103,7 @@ def rollout(env_id: str, env_kwargs: dict[str, Any], policy: Policy, episodes: i
     return {"success_rate": float(success.mean()), "mean_return": float(returns.mean()),
             "std_return": float(returns.std()), "mean_length": float(lengths.mean()),
             "episodes": episodes, "seed": seed, "returns": returns.round(6).tolist(),
-            "successes": success.tolist()}
+            "lengths": lengths.tolist(), "successes": success.tolist()}
 
 
 def read_monitor(path: Path) -> dict[str, np.ndarray]:

@@ -256,7 +256,7 @@ def train_rllib(args: Args, overrides: dict[str, Any] | None = None,
                 evals["timesteps"].append(steps)
                 evals["results"].append(ev["returns"])
                 evals["successes"].append(ev["successes"])
-                evals["ep_lengths"].append([ev["mean_length"]] * cfg["eval_episodes"])
+                evals["ep_lengths"].append(ev["lengths"])
                 if args.progress:
                     print(f"{steps:>9} steps {row['wall_seconds']:>7.0f} s: evaluation success "
                           f"{100 * ev['success_rate']:.0f}%, return {ev['mean_return']:.1f}",
