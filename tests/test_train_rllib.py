@@ -159,6 +159,14 @@ def test_two_trial_sweep_writes_its_table(cluster: Cluster, tmp_path: Path) -> N
     assert (folder / "best_trials.png").stat().st_size > 0
 
 
+def test_a_sweep_without_a_search_space_is_a_clear_error(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from train.sweep import main
+
+    assert main(["--env", "ChainReach-v0", "--quick"]) == 2
+    assert "has no [sweep] table" in capsys.readouterr().err
+
+
 def test_search_space_refuses_an_unknown_distribution() -> None:
     assert set(search_space({"lr": {"loguniform": [1e-4, 1e-3]}})) == {"lr"}
     with pytest.raises(ValueError, match=r"sweep parameter 'lr' must be one of"):

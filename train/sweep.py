@@ -227,9 +227,13 @@ def main(argv: list[str] | None = None) -> int:
     a = _Cli(**vars(p.parse_args(argv)))
     if a.num_samples < 1:
         p.error(f"--num-samples must be >= 1, got {a.num_samples}")
-    sweep(a.env, a.engine, a.algo, a.num_samples, tuple(a.seeds), timesteps=a.timesteps,
-          eval_freq=a.eval_freq, grace=a.grace, address=a.address, out=a.out, config=a.config,
-          quick=a.quick, env_runners=a.env_runners)
+    try:
+        sweep(a.env, a.engine, a.algo, a.num_samples, tuple(a.seeds), timesteps=a.timesteps,
+              eval_freq=a.eval_freq, grace=a.grace, address=a.address, out=a.out,
+              config=a.config, quick=a.quick, env_runners=a.env_runners)
+    except KeyError as exc:  # no search space (or algorithm table) in the config file
+        print(f"python -m train.sweep: error: {exc.args[0]}", file=sys.stderr)
+        return 2
     return 0
 
 
