@@ -71,6 +71,10 @@ class Start:
 def apply_scene(batch: BatchSystem, b: int, scene: dict[str, float]) -> None:
     """Write the scene parameters ``scene`` (``SCENE_PARAMETERS``) into copy ``b`` of ``batch``
     through its public setters."""
+    unknown = [key for key in scene if key not in SCENE_PARAMETERS]
+    if unknown:  # a task's _sample named a parameter no setter takes
+        raise ValueError(f"unknown scene parameters {unknown}; a start may draw "
+                         f"{', '.join(SCENE_PARAMETERS)}")
     if "mass" in scene:
         batch.set_mass(b, np.arange(batch.n), scene["mass"])
     if "stiffness" in scene or "damping" in scene:
