@@ -72,7 +72,7 @@ def apply_scene(batch: BatchSystem, b: int, scene: dict[str, float]) -> None:
     """Write the scene parameters ``scene`` (``SCENE_PARAMETERS``) into copy ``b`` of ``batch``
     through its public setters."""
     unknown = [key for key in scene if key not in SCENE_PARAMETERS]
-    if unknown:  # a task's _sample named a parameter no setter takes
+    if unknown:  # a task's sample_start named a parameter no setter takes
         raise ValueError(f"unknown scene parameters {unknown}; a start may draw "
                          f"{', '.join(SCENE_PARAMETERS)}")
     if "mass" in scene:
@@ -138,7 +138,7 @@ def stability_note(method: str, h: float, ks: float, m: float) -> str:
 
 class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
     """Base class; subclasses check their arguments and build the scene in ``__init__``, call
-    ``_setup``, list their reset options in ``option_checks`` and define ``_sample``; a task
+    ``_setup``, list their reset options in ``option_checks`` and define ``sample_start``; a task
     with a task state (module docstring) sets ``task_state_size`` and overrides ``observe``.
     See the concrete environments for the documentation of each task.
 
@@ -230,6 +230,28 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._canvas: Canvas | None = None
         self._window: Window | None = None
 
+    def _own_spaces(self, n_actions: int, obs_low: np.ndarray, obs_high: np.ndarray) -> None:
+        """After ``_setup``, for a task not driven by control forces and with its own
+        ``observe``: the action space ``Box(-1, 1, (n_actions,))``, the observation space of
+        bounds ``obs_low`` and ``obs_high``, and the single env's buffers and bound ``observe``
+        that go with them."""
+        self.action_space = spaces.Box(-1.0, 1.0, (n_actions,), dtype=np.float32)
+        self._act = np.zeros((1, n_actions))
+        self._act_shape = (n_actions,)
+        self._obs_lo = np.asarray(obs_low, dtype=np.float64)
+        self._obs_hi = np.asarray(obs_high, dtype=np.float64)
+        self.observation_space = spaces.Box(self._obs_lo.astype(np.float32),
+                                            self._obs_hi.astype(np.float32), dtype=np.float32)
+        self._obs = np.zeros((1, self._obs_lo.shape[0]), dtype=np.float32)
+        self._observe_step = functools.partial(self.observe, self._batch.Y, self._target,
+                                               self._act, self._task, self._obs, self._out, True)
+
+    def advance_physics(self, batch: BatchSystem) -> int:
+        """One env step of physics for every copy of ``batch`` (a batch of this task): ``dt``
+        in ``substeps`` steps of the task's integrator; returns the number of copies that
+        diverged (``batch.status`` says which)."""
+        return batch.advance_code(self._h, self.substeps, self._code)
+
     # -- the task --------------------------------------------------------------------------
     #: the reset options a task takes besides ``target``, in order: key -> the check of
     #: :mod:`sim.validate` its value goes through, ``check(name, value) -> float``
@@ -259,7 +281,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
                 out[key] = self.option_checks[key](name, value)
         return out
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         """Draw an episode's start from ``rng`` (``self.np_random`` or a vector env's copy);
         ``opts`` are reset options already taken by ``check_options``."""
         raise NotImplementedError
@@ -336,7 +358,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         opts = self.check_options(options)  # first: a refused option changes nothing
         super().reset(seed=seed)
-        start = self._sample(self.np_random, opts)
+        start = self.sample_start(self.np_random, opts)
         self.apply_start(self._batch, 0, start, self._target, self._randomised, self._task)
         self._act[:] = 0.0
         self.observe(self._batch.Y, self._target, self._act, self._task, self._obs, self._out,
@@ -361,7 +383,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self.apply_action(action)
-        diverged = self._batch.advance_code(self._h, self.substeps, self._code) > 0
+        diverged = self.advance_physics(self._batch) > 0
         self._observe_step()
         reward, r_dist, r_ctrl, r_succ, dist, succ, *extra = self._out[0].tolist()
         if diverged:

@@ -13,18 +13,16 @@ batch, and a single env calls them on ``B = 1`` with the same arithmetic as the 
 env (``ActuatedVectorEnv``) on ``B = N``: the two agree bitwise.
 
 A task subclasses ``ActuatedEnv``, builds its scene, calls ``_setup`` and then
-``_setup_actuators`` and defines ``actuate``, ``start_actuators``, ``_sample`` and ``observe``
+``_setup_actuators`` and defines ``actuate``, ``start_actuators``, ``sample_start`` and ``observe``
 (observation and reward terms of every copy, vectorised); extra per-copy numbers it wants in
 ``info`` go in ``info_keys`` (``ParticleEnv``).
 """
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 
 from sim import validate as ck
 from sim.batch import BatchSystem
@@ -43,18 +41,8 @@ class ActuatedEnv(ParticleEnv):
         space of bounds ``obs_low`` and ``obs_high`` (the task's own layout, written by its
         ``observe``). ``action_note`` follows the shape in a shape error, e.g. ``" ((vx, vy,
         strength))"``."""
-        n_actions = ck.integer("n_actions", n_actions, 1)
-        self.action_space = spaces.Box(-1.0, 1.0, (n_actions,), dtype=np.float32)
-        self._act = np.zeros((1, n_actions))
-        self._act_shape = (n_actions,)
+        self._own_spaces(ck.integer("n_actions", n_actions, 1), obs_low, obs_high)
         self._action_note = action_note
-        self._obs_lo = np.asarray(obs_low, dtype=np.float64)
-        self._obs_hi = np.asarray(obs_high, dtype=np.float64)
-        self.observation_space = spaces.Box(self._obs_lo.astype(np.float32),
-                                            self._obs_hi.astype(np.float32), dtype=np.float32)
-        self._obs = np.zeros((1, self._obs_lo.shape[0]), dtype=np.float32)
-        self._observe_step = functools.partial(self.observe, self._batch.Y, self._target,
-                                               self._act, self._task, self._obs, self._out, True)
 
     # -- the task's hooks ------------------------------------------------------------------
     def actuate(self, batch: BatchSystem, clipped: np.ndarray, task: np.ndarray) -> None:

@@ -104,7 +104,7 @@ def parallel_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float
     for _ in range(repeats):
         for key, b in enumerate((serial, par)):
             rates[key].append(median_rate(
-                lambda k, b=b: b.advance_code(proto._h, proto.substeps, proto._code), calls, 1))
+                lambda k, b=b: proto.advance_physics(b), calls, 1))
     return (float(np.median(rates[0])) * n, float(np.median(rates[1])) * n, par.threads)
 
 
@@ -128,7 +128,7 @@ def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
 
     def bare(k: int) -> None:
         batch.ctrl[:, rows, cols] = acts[k] * scale
-        batch.advance_code(proto._h, proto.substeps, proto._code)
+        proto.advance_physics(batch)
 
     return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
 
@@ -151,7 +151,7 @@ def actuated_vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[]
     acts = acts.astype(np.float32)
 
     def bare(k: int) -> None:
-        batch.advance_code(proto._h, proto.substeps, proto._code)
+        proto.advance_physics(batch)
 
     return rate_timer(lambda k: venv.step(acts[k]), calls, n), rate_timer(bare, calls, n)
 

@@ -154,7 +154,7 @@ class ChainLiftEnv(ParticleEnv):
         kern.observe_hold(Y, target, act, task, stepped, self._track, self._obs_lo,
                           self._obs_hi, self._par, obs, out)
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n = self.n_particles
         r = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         head = r[0] - 0.5

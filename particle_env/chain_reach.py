@@ -137,7 +137,7 @@ class ChainReachEnv(ParticleEnv):
             e[0], e[1] = math.cos(2.0 * math.pi * u), math.sin(2.0 * math.pi * u)
         return e
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n, d = self.n_particles, self.dim
         r = rng.random(2 * d)  # one draw per reset: cheap autoresets in the vector env
         head = np.zeros(d)

@@ -185,7 +185,7 @@ class ClothFoldEnv(PickerTaskEnv):
                             obs_high=high, workspace=self.workspace)
 
     # -- the task --------------------------------------------------------------------------
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         r = rng.random(4)  # centre (2), axis, side: one draw per reset
         centre = 0.05 * (2.0 * r[:2] - 1.0)
         axis = opts.get("axis", int(r[2] < 0.5))

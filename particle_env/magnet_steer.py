@@ -393,7 +393,7 @@ class MagnetSteerEnv(ActuatedEnv):
                                                            options["heading"])
         return out
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         inner = self.half_size - self.margin
         K = self.candidates
         # one draw per reset, of a fixed size: position (2), heading, K candidates a waypoint

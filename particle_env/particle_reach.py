@@ -103,7 +103,7 @@ class ParticleReachEnv(ParticleEnv):
                     radius=target_radius, vmax=success_speed, view=(-1.6, 1.6, -0.2, 3.0),
                     render_mode=render_mode)
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         r = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         x = np.array([[2.0 * r[0] - 1.0, r[1]]])
         target = np.array([2.0 * r[2] - 1.0, 0.2 + 1.3 * r[3]])

@@ -5,7 +5,7 @@ A picker task is a 3-D scene (z up, a floor at z = 0) without a ``ControlForce``
 ``(dx, dy, dz, grip)`` per picker in [-1, 1]; its task state (``ParticleEnv``'s per-copy array)
 starts with the pickers' observation, ``(x, y, z, gripping)`` per picker (``4 P`` entries),
 kept up to date by this shell, followed by the task's own entries (a goal shape, say), which
-its ``_sample`` fills through ``Start.task`` together with the pickers' start points. A task
+its ``sample_start`` fills through ``Start.task`` together with the pickers' start points. A task
 subclasses ``PickerTaskEnv``, builds its scene, calls ``_setup`` and then ``_setup_pickers``,
 and writes ``observe`` (observation and reward terms from the states, the task state and the
 clipped actions, vectorised over copies) and ``draw_goal`` (for the frames).
@@ -16,11 +16,9 @@ Single env and vector env (``PickerVectorEnv``) run the same ``Pickers`` code on
 
 from __future__ import annotations
 
-import functools
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces
 
 from sim import validate as ck
 
@@ -52,23 +50,14 @@ class PickerTaskEnv(ParticleEnv):
         self._pickers = self.make_pickers(1)
         P = self.n_pickers
         self._picker_cols = ACTION_SIZE * P
-        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE * P,), dtype=np.float32)
-        self._act = np.zeros((1, ACTION_SIZE * P))
-        self._act_shape = (ACTION_SIZE * P,)
-        self._obs_lo = np.asarray(obs_low, dtype=np.float64)
-        self._obs_hi = np.asarray(obs_high, dtype=np.float64)
-        self.observation_space = spaces.Box(self._obs_lo.astype(np.float32),
-                                            self._obs_hi.astype(np.float32), dtype=np.float32)
-        self._obs = np.zeros((1, self._obs_lo.shape[0]), dtype=np.float32)
-        self._observe_step = functools.partial(self.observe, self._batch.Y, self._target,
-                                               self._act, self._task, self._obs, self._out, True)
+        self._own_spaces(ACTION_SIZE * P, obs_low, obs_high)
 
     def make_pickers(self, num: int) -> Pickers:
         """The pickers of ``num`` copies of this task."""
         return Pickers(num, self.n_pickers, **self._picker_kwargs)
 
     def picker_start(self, task: np.ndarray) -> np.ndarray:
-        """The pickers' points ``(P, 3)`` (m) in a task-state row written by ``_sample``."""
+        """The pickers' points ``(P, 3)`` (m) in a task-state row written by ``sample_start``."""
         return task[:self._picker_cols].reshape(self.n_pickers, ACTION_SIZE)[:, :3]
 
     # -- the action --------------------------------------------------------------------------

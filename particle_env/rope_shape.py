@@ -132,7 +132,7 @@ class RopeShapeEnv(PickerTaskEnv):
                             obs_high=high, workspace=self.workspace)
 
     # -- the task --------------------------------------------------------------------------
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n = self.n_particles
         r = rng.random(5)  # the rope's angle and centre, the goal's direction and distance
         angle = 2.0 * math.pi * r[0]

@@ -386,7 +386,7 @@ class SoftWalkerEnv(ActuatedEnv):
                              "pass goal_distance (m)")
         return super().check_options(options)
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n = self.n_particles
         nx = self.shape[0]
         r = rng.random(1 + 2 * n)  # one draw per reset: cheap autoresets in the vector env

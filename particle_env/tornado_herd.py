@@ -417,7 +417,7 @@ class TornadoHerdEnv(ActuatedEnv):
             out[key] = arr
         return out
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         n, S, L = self.n_particles, self.spawn_half_size, self.half_size
         u = rng.random(4 + 2 * n)  # cluster (2), tornado (2), radii (n), angles (n)
         cluster = opts.get("cluster", S * (2.0 * u[:2] - 1.0))

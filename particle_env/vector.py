@@ -97,7 +97,7 @@ class ParticleVectorEnv(VectorEnv):
     # -- resetting -------------------------------------------------------------------------
     def _reset_copy(self, b: int) -> None:
         assert self._rngs is not None
-        start = self.proto._sample(self._rngs[b], self._options)
+        start = self.proto.sample_start(self._rngs[b], self._options)
         self.proto.apply_start(self.batch, b, start, self._target, self._randomised,
                                self._task)
         self._steps[b] = 0
@@ -139,7 +139,7 @@ class ParticleVectorEnv(VectorEnv):
         if self._rngs is None:
             raise RuntimeError("call reset() before step()")
         self.apply_actions(actions)
-        bad = self.batch.advance_code(self.proto._h, self.proto.substeps, self.proto._code)
+        bad = self.proto.advance_physics(self.batch)
         diverged = self.batch.status != 0 if bad else np.zeros(self.num_envs, dtype=bool)
         self.proto.observe(self.batch.Y, self._target, self._act, self._task, self._obs,
                            self._out, True)

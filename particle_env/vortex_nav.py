@@ -117,7 +117,7 @@ class VortexNavEnv(ParticleEnv):
             self._check_force("options['field']", opts["field"])
         return opts
 
-    def _sample(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
+    def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         u = rng.random(4)  # one draw per reset: cheap autoresets in the vector env
         r0, a0 = 0.6 + 0.8 * u[0], 2.0 * math.pi * u[1]
         r1, a1 = 0.85 + 0.3 * u[2], a0 + math.pi * (0.5 + u[3])
