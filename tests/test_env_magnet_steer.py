@@ -296,12 +296,11 @@ def _scripted_vector_run(autoreset_mode: gym.vector.AutoresetMode, steps: int = 
     assert ends["success"] >= 2 and ends["limit"] >= 1
 
 
-def test_vector_env_equals_single_envs_through_successes_and_autoresets() -> None:
-    _scripted_vector_run(gym.vector.AutoresetMode.NEXT_STEP)
-
-
-def test_vector_env_same_step_autoreset() -> None:
-    _scripted_vector_run(gym.vector.AutoresetMode.SAME_STEP)
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP,
+                                  gym.vector.AutoresetMode.SAME_STEP])
+def test_vector_env_equals_single_envs_through_successes_and_autoresets(
+        mode: gym.vector.AutoresetMode) -> None:
+    _scripted_vector_run(mode)
 
 
 def test_seeded_runs_repeat() -> None:
