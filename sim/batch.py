@@ -15,6 +15,8 @@ small batch's work; batches of at least ``parallel_threshold`` copies run on the
 
 from __future__ import annotations
 
+import types
+
 import numba
 import numpy as np
 from numpy.typing import ArrayLike
@@ -23,8 +25,9 @@ from . import aligned
 from . import scene_params as sp
 from . import validate as ck
 from .forces import MagneticField, Tornado
-from .kernels import batch as kbatch
 from .kernels.layout import PP_DRAG, PP_M, PP_QB, SP_KD, SP_KS, SP_REST
+from .kernels.record import Scene
+from .kernels.specialise import Spec, kernels
 from .system import (
     ADAPTIVE_METHODS,
     METHOD_CODES,
@@ -148,9 +151,17 @@ class BatchSystem:
 
     def _bind(self) -> None:
         # the kernels' array arguments, fixed: the arrays are changed in place, never replaced
-        self._arrays = (self.pp, self.g, self.flags, self.ctrl, self.sp_ij, self.sp_par,
-                        self.vort, self.planes, self.work, self.fxv, self.max_abs, self._status,
-                        self._done)
+        self._record = Scene(self.field, self.pp, self.g, self.flags, self.ctrl, self.sp_ij,
+                             self.sp_par, self.vort, self.planes, self.work, self.fxv)
+        self._specs: dict[int, Spec] = {}
+
+    def _kernels(self, code: int) -> types.ModuleType:
+        """The kernels compiled for the scene's composition and integrator ``code``."""
+        spec = self._specs.get(code)
+        if spec is None:
+            spec = self._specs[code] = Spec.of(code, self.dim, self.sp_ij.shape[0],
+                                               self.planes.shape[1])
+        return kernels(spec)
 
     # -- views -----------------------------------------------------------------------------
     @property
@@ -317,11 +328,12 @@ class BatchSystem:
         owner = self._owner
         if owner is not None:
             self.t[0] = owner.t
-        head = (self.Y, self.t, dt, nsteps, code, self.field)
+        kern = self._kernels(code)
+        args = (self.Y, self.t, dt, nsteps, self._record, self.max_abs, self._status, self._done)
         if self.num >= self.parallel_threshold and self.threads > 1:
-            bad = kbatch.advance_batch_parallel(*head, *self._arrays, min(self.threads, self.num))
+            bad = kern.advance_batch_parallel(*args, min(self.threads, self.num))
         else:
-            bad = kbatch.advance_batch(*head, *self._arrays)
+            bad = kern.advance_batch(*args)
         if owner is not None:
             owner.t = float(self.t[0])
         if self._field is not None and self._field.raised[0]:
@@ -349,7 +361,8 @@ class BatchSystem:
         if self._owner is not None:
             return (BatchSystem.over, (self._owner,))
         state = self.__dict__.copy()
-        state.pop("_arrays", None)
+        state.pop("_record", None)
+        state.pop("_specs", None)
         return (_restore_batch, (state,))
 
     def __repr__(self) -> str:

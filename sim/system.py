@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import types
 from collections.abc import Iterable
 
 import numpy as np
@@ -19,9 +20,7 @@ from . import scene_params as sp
 from . import validate as ck
 from .errors import DivergenceError
 from .forces import DampedSprings, Force, ForceField, MagneticField, ViscousDrag, Vortex
-from .kernels import adaptive as kadapt
-from .kernels import integrate as kint
-from .kernels.fused import stage_schedule
+from .kernels.fused import stage_schedule, use_streamed
 from .kernels.layout import (
     M_EULER,
     M_IMPLICIT_EULER,
@@ -40,6 +39,8 @@ from .kernels.layout import (
     STEP_LIMIT,
     STEP_UNDERFLOW,
 )
+from .kernels.record import Scene
+from .kernels.specialise import Spec, kernels
 from .plane import Plane
 from .scene import PackedScene
 from .stability import BOUND_TEXT, stable_dt_from
@@ -210,6 +211,7 @@ class ParticleSystem:
         self._field: ForceField | None = None
         self._scene: PackedScene | None = None
         self._args: tuple = ()
+        self._specs: dict[int, Spec] = {}  # the scene's composition, by integrator code
         self._h_adaptive = 0.0  # rk45's next step, carried between calls
         self.last_run_stats: dict[str, int] = {}
 
@@ -263,6 +265,8 @@ class ParticleSystem:
             work, fxv = scene.work()
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
+            self._record = Scene(*self._args)
+            self._specs = {}
             blocked = scene.field == 0 and scene.vort.shape[0] == 0
             self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
         return self._scene
@@ -432,7 +436,7 @@ class ParticleSystem:
         shape = (self.n, 2, self.dim)
         Y = yy.reshape(shape)
         no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
-        kint.deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, *self._args)
+        self._kernels(M_EULER).deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, self._record)
         if self._field is not None:
             self._check_field(tt, Y)
         with np.errstate(over="ignore", invalid="ignore"):  # inf + -inf is no warning here
@@ -537,19 +541,28 @@ class ParticleSystem:
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
             self.packed()
-        streamed = kint.use_streamed(code, self._Y.size)
-        if streamed:
-            status, done = kint.advance_streamed[self.dim](self._Y, self.t, dt, nsteps, code,
-                                                           *self._args, self.max_abs,
-                                                           self._schedule)
+        if use_streamed(code, self._Y.size):
+            status, done = self._kernels(code).advance_streamed(self._Y, self.t, dt, nsteps,
+                                                                self._record, self.max_abs,
+                                                                self._schedule)
         else:
-            status, done = kint.advance(self._Y, self.t, dt, nsteps, code, *self._args,
-                                        self.max_abs)
+            status, done = self._kernels(code).advance(self._Y, self.t, dt, nsteps, self._record,
+                                                       self.max_abs)
         self.t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
         if status:
             self._diverged(method, dt)
+
+    def _kernels(self, code: int) -> types.ModuleType:
+        """The kernels compiled for this scene's composition and integrator ``code``
+        (``sim.kernels.specialise``): its forces are fixed once it is packed."""
+        spec = self._specs.get(code)
+        if spec is None:
+            scene = self.packed()
+            spec = self._specs[code] = Spec.of(code, self.dim, scene.sp_ij.shape[0],
+                                               scene.planes.shape[0])
+        return kernels(spec)
 
     def _check_field(self, t: float, Y: np.ndarray, dt: float = 0.0) -> None:
         """Raise ``ForceFieldError`` if the user field's function raised during the last call
@@ -568,9 +581,9 @@ class ParticleSystem:
         self.packed()
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
-        status, t, h_next = kadapt.advance_adaptive(self._Y, self.t, t_end, h, dt, rtol, atol,
-                                                    *self._args, self.max_abs, stats,
-                                                    int(max_steps))
+        status, t, h_next = self._kernels(M_RK45).advance_adaptive(
+            self._Y, self.t, t_end, h, dt, rtol, atol, self._record, self.max_abs, stats,
+            int(max_steps))
         self.t = t
         self._h_adaptive = h_next if status == 0 else 0.0  # after a failure: start afresh
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),

@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 import sim
+from sim.kernels import specialise
+from sim.kernels.record import Scene
+from sim.system import METHOD_CODES
 
 # the explicit fixed-step integrators and the global order of accuracy each must show
 EXPLICIT_ORDERS: dict[str, int] = {
@@ -17,6 +20,23 @@ EXPLICIT_ORDERS: dict[str, int] = {
 }
 
 DIMS = (2, 3)
+
+
+def flat_advance(ps: sim.ParticleSystem, dt: float, nsteps: int, method: str
+                 ) -> tuple[int, int]:
+    """``nsteps`` steps of ``dt`` of ``method`` with the flat (not streamed) kernels compiled for
+    ``ps``'s scene, however large it is, from ``ps``'s state at t = 0: (status, steps done)."""
+    kern = ps._kernels(METHOD_CODES[method])
+    return kern.advance(ps.state_view, 0.0, dt, nsteps, Scene(*ps.kernel_args), ps.max_abs)
+
+
+def compiled_kernels() -> int:
+    """How many scene kernels this process has compiled so far (every specialisation of every
+    kernel of ``sim.kernels.specialise``'s modules)."""
+    return sum(len(getattr(module, name).signatures)
+               for module in list(specialise._MODULES.values())
+               for name in ("advance", "advance_batch", "advance_streamed", "advance_adaptive",
+                            "deriv"))
 
 
 @pytest.fixture

@@ -35,7 +35,7 @@ from hypothesis import strategies as st
 
 import sim
 from sim.batch import BatchSystem
-from sim.kernels.integrate import FUSED_MIN_STATE
+from sim.kernels.fused import FUSED_MIN_STATE
 from sim.system import MAX_AUTO_SUBSTEPS
 
 FIXED_METHODS = tuple(m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS)

@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import compiled_kernels
 
 import sim
 from sim.batch import BatchSystem
-from sim.kernels import batch as kbatch
-from sim.kernels import integrate as kint
 
 G = 9.81
 
@@ -92,7 +91,7 @@ def test_changes_between_steps_compile_nothing_new() -> None:
     batch = BatchSystem(falling(2), 2)
     ps.run(0.01, 1e-3, "rk4")
     batch.advance(1e-3, 10, "rk4")
-    before = (len(kint.advance.signatures), len(kbatch.advance_batch.signatures))
+    before = compiled_kernels()
     for k in range(5):
         ps.set_mass(0, np.inf if k % 2 == 0 else 1.0)
         ps.set_particles([0], x=[[0.0, k]], v=[[k, 0.0]])
@@ -100,7 +99,7 @@ def test_changes_between_steps_compile_nothing_new() -> None:
         batch.set_particles(0, [0, 1], v=np.full((2, 2), k))
         ps.run(0.01, 1e-3, "rk4")
         batch.advance(1e-3, 10, "rk4")
-    assert (len(kint.advance.signatures), len(kbatch.advance_batch.signatures)) == before
+    assert compiled_kernels() == before
 
 
 @pytest.mark.parametrize("call, pattern", [

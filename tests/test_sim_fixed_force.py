@@ -2,7 +2,7 @@
 
 With only gravity and the control force (held over a step) and no particle in contact, the
 force a multi-stage method sums at its first stage is the force of every later stage, so the
-kernels keep it (``sim.kernels.integrate.fixed_force``). A zero drag coefficient changes no
+kernels keep it (``sim.kernels.forces.fixed_force``). A zero drag coefficient changes no
 number but makes the force depend on the velocity, so the same scene with ``ViscousDrag(0.0)``
 added sums the force at every stage: both must move bitwise alike, with contacts made and
 broken, bounces and pinned particles, in the flat kernels and in the streamed ones.
@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import DIMS
+from conftest import DIMS, flat_advance
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import sim
-from sim.kernels import integrate as kint
-from sim.kernels.integrate import FUSED_MIN_STATE
+from sim.kernels.fused import FUSED_MIN_STATE, use_streamed
 from sim.system import METHOD_CODES
 
 MULTI_STAGE = ("midpoint", "rk4", "verlet", "rk45")
@@ -103,11 +102,10 @@ def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: 
     kept, summed = _pair(d, n, seed=9, floor=floor, resting_upto=0.5)
     flat = _fixed_force_scene(d, n, seed=9, resummed=False, floor=floor, resting_upto=0.5)
     code = METHOD_CODES[method]
-    assert kint.use_streamed(code, kept.state_dim)
+    assert use_streamed(code, kept.state_dim)
     for ps in (kept, summed):
         ps.run(0.2, 1e-3, method)
-    status, _ = kint.advance(flat.state_view, 0.0, 1e-3, 200, code, *flat.kernel_args,
-                             flat.max_abs)
+    status, _ = flat_advance(flat, 1e-3, 200, method)
     assert status == 0
     np.testing.assert_array_equal(kept.get_state(), summed.get_state())
     np.testing.assert_array_equal(kept.get_state(), flat.get_state())

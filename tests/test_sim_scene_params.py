@@ -8,11 +8,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import compiled_kernels
 
 import sim
 from sim.batch import BatchSystem
-from sim.kernels import batch as kbatch
-from sim.kernels import integrate as kint
 
 G = 9.81
 
@@ -166,7 +165,7 @@ def test_changing_parameters_compiles_nothing_new() -> None:
     storm.advance(1e-3, 10, "rk4")
     ps.run(0.01, 1e-3)
     batch.advance(1e-3, 10, "rk4")
-    before = (len(kint.advance.signatures), len(kbatch.advance_batch.signatures))
+    before = compiled_kernels()
     for k in range(4):
         ps.set_springs(rest=1.0 + 0.1 * k, ks=40.0 + k)
         ps.set_magnetic_field(0.1 * k)
@@ -180,7 +179,7 @@ def test_changing_parameters_compiles_nothing_new() -> None:
         ps.run(0.01, 1e-3)
         batch.advance(1e-3, 10, "rk4")
         storm.advance(1e-3, 10, "rk4")
-    assert (len(kint.advance.signatures), len(kbatch.advance_batch.signatures)) == before
+    assert compiled_kernels() == before
 
 
 @pytest.mark.parametrize("call, pattern", [

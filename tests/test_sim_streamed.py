@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import DIMS, EXPLICIT_ORDERS, random_scene
+from conftest import DIMS, EXPLICIT_ORDERS, flat_advance, random_scene
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import sim
-from sim.kernels import integrate as kint
-from sim.kernels.contact import contact_list
-from sim.kernels.fused import stage_schedule
-from sim.kernels.integrate import FUSED_MIN_STATE
+from sim.kernels.contact import list_contacts
+from sim.kernels.fused import FUSED_MIN_STATE, stage_schedule, use_streamed
 from sim.kernels.layout import PL_EPS, PL_N, PL_P, PL_REST, PP_MINV, SP_KS
+from sim.kernels.record import Scene
 from sim.system import METHOD_CODES
 
 N = 7
@@ -96,13 +95,14 @@ def test_contact_list_names_the_particles_in_contact_and_gives_the_same_derivati
     _, pp, *_, planes, _, _ = args
     Y = ps.get_state().reshape(ps.n, 2, d)
     lst = np.full(ps.n, -1.0)
-    count = contact_list(pp, Y, planes, lst)
+    count = list_contacts(pp, Y, planes, lst, 0, ps.n, 0, d)
     want = _in_contact(ps)
     assert len(want) >= 2  # the scene puts particles on its planes
     assert sorted(lst[:count].astype(int).tolist()) == want
     listed, tested = np.empty_like(Y), np.empty_like(Y)
-    kint.deriv(0.3, Y, Y, listed, 1e-3, lst, count, *args)
-    kint.deriv(0.3, Y, Y, tested, 1e-3, np.empty(0), -1, *args)
+    sc = Scene(*args)
+    ps._kernels(METHOD_CODES["rk4"]).deriv(0.3, Y, Y, listed, 1e-3, lst, count, sc)
+    ps._kernels(METHOD_CODES["euler"]).deriv(0.3, Y, Y, tested, 1e-3, np.empty(0), -1, sc)
     np.testing.assert_array_equal(listed, tested)
 
 
@@ -193,15 +193,13 @@ def _floor_chains(d: int, n: int, seed: int) -> sim.ParticleSystem:
 def test_blocked_steps_equal_flat_steps_and_one_block_bitwise(d: int, method: str) -> None:
     n = FUSED_MIN_STATE // (2 * d) + 1000
     blocked, flat, one = (_floor_chains(d, n, seed=5) for _ in range(3))
-    assert kint.use_streamed(METHOD_CODES[method], blocked.state_dim)
+    assert use_streamed(METHOD_CODES[method], blocked.state_dim)
     blocked.run(0.02, 1e-3, method)
-    code = METHOD_CODES[method]
-    status, _ = kint.advance(flat.state_view, 0.0, 1e-3, 20, code, *flat.kernel_args,
-                             flat.max_abs)
+    status, _ = flat_advance(flat, 1e-3, 20, method)
     assert status == 0
     sched = stage_schedule(n, one.packed().sp_ij, blocked=False)
-    status, _ = kint.advance_streamed[d](one.state_view, 0.0, 1e-3, 20, code, *one.kernel_args,
-                                         one.max_abs, sched)
+    status, _ = one._kernels(METHOD_CODES[method]).advance_streamed(
+        one.state_view, 0.0, 1e-3, 20, Scene(*one.kernel_args), one.max_abs, sched)
     assert status == 0
     assert stage_schedule(n, blocked.packed().sp_ij).shape[0] > 10
     for other in (flat, one):
@@ -223,8 +221,7 @@ def test_blocked_divergence_stops_where_the_flat_steps_stop_with_the_last_finite
         ps.packed().sp_par[SP_KS] *= 1e4
     with pytest.raises(sim.DivergenceError, match=method):
         blocked.run(1.0, 0.01, method)
-    status, done = kint.advance(flat.state_view, 0.0, 0.01, 100, METHOD_CODES[method],
-                                *flat.kernel_args, flat.max_abs)
+    status, done = flat_advance(flat, 0.01, 100, method)
     assert status != 0
     assert blocked.t == pytest.approx(done * 0.01)
     assert np.isfinite(blocked.state_view).all()

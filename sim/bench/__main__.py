@@ -9,6 +9,7 @@ REPORTS = {
     "speed": "sim.bench.speed",
     "accuracy": "sim.bench.accuracy",
     "stability": "sim.bench.stability",
+    "coldstart": "sim.bench.coldstart",
 }
 
 

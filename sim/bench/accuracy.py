@@ -231,8 +231,9 @@ class Point:
 def timed(fn: Callable[[], object], cfg: Settings) -> tuple[float, float, int]:
     """Median and min wall time (s) of ``fn`` after one warm-up call, and the repeat count.
 
-    The numba kernels are compiled before any timing (``report``), so the warm-up only fills
-    caches; with ``cfg.reuse_warmup`` a run longer than ``cfg.long_run`` is timed once by it.
+    The numba kernels are compiled before any timing (``compile_kernels``), so the warm-up
+    only fills caches; with ``cfg.reuse_warmup`` a run longer than ``cfg.long_run`` is timed
+    once by it.
     """
     t0 = time.perf_counter()
     fn()
@@ -567,10 +568,23 @@ def _convergence_panel(conv: Convergence) -> Callable[[Axes], None]:
 
 
 # -- report ------------------------------------------------------------------------------------
+def compile_kernels(prob: Problem) -> None:
+    """Compile (or load) the kernels of ``prob``'s scene for every method and its derivative
+    before anything is timed: each scene composition has kernels of its own."""
+    for method in sim.METHODS:
+        ps = prob.build()
+        try:
+            ps.step(prob.dt_max, method, **_run_kwargs(method, 1e-6, 1e-9))
+        except sim.DivergenceError:
+            pass
+    prob.build().deriv()
+
+
 def run_problem(prob: Problem, cfg: Settings, log: Callable[[str], None] = print) -> list[Point]:
     """Every sim method and every scipy method on ``prob``."""
     adaptive = tuple(getattr(sim, "ADAPTIVE_METHODS", ()))
     points: list[Point] = []
+    compile_kernels(prob)
     for method in sim.METHODS:
         t0 = time.perf_counter()
         pts = (sweep_adaptive if method in adaptive else sweep_fixed)(prob, method, cfg)
@@ -591,10 +605,6 @@ def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] |
     """Run the sweeps, print the tables, write the CSV and (unless png_dir is None) the PNGs."""
     probs = [p for p in problems() if keys is None or p.key in keys]
     log(f"machine: {machine()}")
-    warm = _spring_anchor()
-    for method in sim.METHODS:   # compile the kernels before anything is timed
-        kw = _run_kwargs(method, 1e-6, 1e-9)
-        warm.run(0.01, 1e-3, method, **kw)
     points: list[Point] = []
     tables = []
     for prob in probs:

@@ -76,24 +76,15 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
                 f[i, a] -= scale * f[i, a]
 
 
-@kernel
-def contact_list(pp, Yc, planes, out):
-    """Write into ``out`` (flat, length >= n) the indices of the particles in resting contact
-    with some plane in state ``Yc`` (the test of ``contact_force``); returns their count.
-
-    The contact set is frozen over a step, so a step with several stages tests it once and each
-    stage adds the forces of the listed particles only (``add_listed_contacts``): a scene with
-    planes but few contacts then pays for its planes once per step, not once per stage.
-    """
-    if Yc.shape[2] == 2:
-        return list_contacts(pp, Yc, planes, out, 0, Yc.shape[0], 0, 2)
-    return list_contacts(pp, Yc, planes, out, 0, Yc.shape[0], 0, 3)
-
-
 @inline_kernel
 def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
-    """``contact_list`` for particles ``lo`` to ``hi - 1``, appended to the ``count`` already
-    in ``out``; returns the new count (``d`` a constant once inlined)."""
+    """Write into ``out`` the indices of particles ``lo`` to ``hi - 1`` in resting contact with
+    some plane in state ``Yc`` (the test of ``contact_force``), appended to the ``count`` already
+    in ``out``; returns the new count (``d`` a constant once inlined).
+
+    The contact set is frozen over a step, so a step with several stages tests it once and each
+    stage adds the forces of the listed particles only: a scene with planes but few contacts
+    then pays for its planes once per step, not once per stage."""
     for i in range(lo, hi):
         if pp[PP_MINV, i] == 0.0:
             continue
@@ -109,7 +100,7 @@ def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
 @kernel
 def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, lo, hi):
     """``contact_force`` for the particles at places ``lo`` to ``hi - 1`` of the list ``lst``
-    (see ``contact_list``)."""
+    (see ``list_contacts``)."""
     if Y.shape[2] == 2:
         for k in range(lo, hi):
             contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 2)
@@ -118,10 +109,27 @@ def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, lo, hi):
             contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 3)
 
 
+@kernel
+def collide_2d(pp, Y, Y0, planes, f, h):
+    """Collision response after a step of length ``h`` for every particle of a 2-D scene;
+    ``Y0`` is the state at the start of the step and ``f`` the force (N) of the step's last
+    derivative evaluation (see ``collide_particle``)."""
+    for i in range(Y.shape[0]):
+        collide_particle(pp, Y, Y0, planes, f, h, i, 2)
+
+
+@kernel
+def collide_3d(pp, Y, Y0, planes, f, h):
+    """``collide_2d`` for a 3-D scene."""
+    for i in range(Y.shape[0]):
+        collide_particle(pp, Y, Y0, planes, f, h, i, 3)
+
+
 @inline_kernel
-def collide(pp, Y, Y0, planes, f, h):
-    """Collision response after a step of length ``h``; ``Y0`` is the state at the start of the
-    step and ``f`` the force (N) of the step's last derivative evaluation.
+def collide_particle(pp, Y, Y0, planes, f, h, i, d):
+    """Collision response of particle i after a step of length ``h``, the planes in order
+    (``d`` a constant once inlined); ``Y0`` is the state at the start of the step and ``f`` the
+    force (N) of the step's last derivative evaluation.
 
     A free particle within eps of a plane and heading in is moved to the surface and its
     velocity becomes V_T - kr V_N. A rebound slower than the rest speed plus 2 a h, with a the
@@ -139,21 +147,6 @@ def collide(pp, Y, Y0, planes, f, h):
     speed at which ``contact_force`` switches to static friction), stops sliding: its tangential
     velocity is set to 0.
     """
-    if Y.shape[2] == 2:
-        _collide(pp, Y, Y0, planes, f, h, 2)
-    else:
-        _collide(pp, Y, Y0, planes, f, h, 3)
-
-
-@inline_kernel
-def _collide(pp, Y, Y0, planes, f, h, d):
-    for i in range(Y.shape[0]):
-        collide_particle(pp, Y, Y0, planes, f, h, i, d)
-
-
-@inline_kernel
-def collide_particle(pp, Y, Y0, planes, f, h, i, d):
-    """``collide`` for particle i alone (``d`` a constant once inlined): the planes in order."""
     if pp[PP_MINV, i] == 0.0:
         return
     for p in range(planes.shape[0]):

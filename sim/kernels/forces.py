@@ -6,7 +6,6 @@ Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]
 
 import math
 
-from .field import call_field
 from .jit import inline_kernel, kernel
 from .layout import (
     F_CONTROL,
@@ -30,29 +29,12 @@ from .layout import (
 
 
 @inline_kernel
-def set_particle_forces(pp, g, flags, ctrl, Y, f):
-    """Set ``f`` to the forces that act on each particle alone, for every particle: the sum of
-    ``particle_force``, bitwise (the same terms in the same order), but one loop per force the
-    scene has. A loop free of tests runs faster than one that asks each particle which forces
-    exist while the scene fits in the cache (a gravity-only derivative took 1.4x as long); a
-    scene too large for it streams ``f`` once per loop, so the streamed kernels of
-    :mod:`sim.kernels.fused` call ``particle_force`` in one pass instead."""
-    if f.shape[1] == 2:
-        _set_particle_forces(pp, g, flags, ctrl, Y, f, 2)
-    else:
-        _set_particle_forces(pp, g, flags, ctrl, Y, f, 3)
-
-
-@inline_kernel
-def _set_particle_forces(pp, g, flags, ctrl, Y, f, d):
-    particle_forces_by_row(pp[PP_M], pp[PP_MINV], pp[PP_DRAG], pp, g, flags, ctrl, Y, f, d)
-
-
-@inline_kernel
 def particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
-    """``set_particle_forces`` given the rows of ``pp`` its loops read, contiguous ``(n,)``:
-    mass, inverse mass and drag (``pp`` itself only for the magnetic rows). A block of a large
-    scene passes slices of them, which its loops can read as vectors."""
+    """Set ``f`` to the forces on each particle alone: the sum of ``particle_force``, bitwise
+    (the same terms in the same order), but one loop per force the scene has, which runs
+    faster than asking each particle which forces exist. Given the rows of ``pp`` its loops
+    read, contiguous ``(n,)``: mass, inverse mass and drag (``pp`` itself only for the
+    magnetic rows); a block of a large scene passes slices of them, read as vectors."""
     n = f.shape[0]
     if flags[F_GRAVITY] != 0:
         for i in range(n):
@@ -138,21 +120,6 @@ def _add_magnetic(pp, Y, f, i, d):
         f[i, 2] += vx * by - vy * bx
 
 
-@inline_kernel
-def add_springs(Y, sp_ij, sp_par, f, fxv):
-    """Damped springs (Witkin & Baraff): with dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
-
-    f_i = -[ks (L - r) + kd (dv . dx) / L] dx / L,   f_j = -f_i.
-
-    At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
-    coincident end points give a finite force. ``fxv[1:]`` is scratch (see ``copy_xv``).
-    """
-    if f.shape[1] == 2:
-        add_spring_span(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, fxv, 2)
-    else:
-        add_spring_span(Y, sp_ij, sp_par, 0, sp_ij.shape[0], f, fxv, 3)
-
-
 #: consecutive springs (i + k, j + k) that ``add_spring_range`` evaluates as a run
 RUN_MIN = 8
 #: springs per chunk of a run (``add_spring_run``): its forces stay in the L1 cache
@@ -201,7 +168,13 @@ def add_spring_range(Y, sp_ij, sp_par, lo, hi, f, g, d):
 
 @inline_kernel
 def add_spring(Y, i, j, sp_par, s, f, d):
-    """Spring s, from particle i to particle j."""
+    """Spring s, from particle i to particle j: a damped spring (Witkin & Baraff). With
+    dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
+
+    f_i = -[ks (L - r) + kd (dv . dx) / L] dx / L,   f_j = -f_i.
+
+    At L = 0 the direction is undefined and the force is zero (an unstable equilibrium), so
+    coincident end points give a finite force."""
     ll = 0.0
     for a in range(d):
         dxa = Y[i, 0, a] - Y[j, 0, a]
@@ -285,7 +258,28 @@ def add_vortices(Y, vort, f):
     Far from the axis the swirl has strength magnitude / R^tightness; on the axis it is 0 and
     the pull is finite. In 2-D the axis is out of the plane and the pull does not apply.
     """
-    n, d = f.shape
+    if f.shape[1] == 2:
+        add_vortex_fields(Y, vort, f, 2)
+    else:
+        add_vortex_fields(Y, vort, f, 3)
+
+
+@kernel
+def add_vortices_2d(Y, vort, f):
+    """``add_vortices`` for a 2-D scene."""
+    add_vortex_fields(Y, vort, f, 2)
+
+
+@kernel
+def add_vortices_3d(Y, vort, f):
+    """``add_vortices`` for a 3-D scene."""
+    add_vortex_fields(Y, vort, f, 3)
+
+
+@inline_kernel
+def add_vortex_fields(Y, vort, f, d):
+    """``add_vortices`` with ``d`` a constant once inlined."""
+    n = f.shape[0]
     for k in range(vort.shape[0]):
         mag = vort[k, VX_MAG]
         tight = vort[k, VX_TIGHT]
@@ -338,17 +332,3 @@ def copy_xv(Y, fxv):
         for a in range(d):
             fxv[1, i, a] = Y[i, 0, a]
             fxv[2, i, a] = Y[i, 1, a]
-
-
-@inline_kernel
-def add_coupled_forces(t, Y, field, sp_ij, sp_par, vort, f, fxv):
-    """Add the forces that are not one particle's alone into ``f``: springs, vortex fields and
-    the user field (which sees the whole state). Each is skipped when the scene has none.
-    Inlined: a call per derivative would cost a small scene more than the checks."""
-    if sp_ij.shape[0] > 0:
-        add_springs(Y, sp_ij, sp_par, f, fxv)
-    if vort.shape[0] > 0:
-        add_vortices(Y, vort, f)
-    if field != 0:
-        copy_xv(Y, fxv)
-        call_field(field, t, fxv[1], fxv[2], f)

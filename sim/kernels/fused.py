@@ -1,8 +1,9 @@
-"""The explicit integrators for scenes too large for a core's cache, a block of particles at a time.
+"""The stage passes of explicit steps for scenes too large for a core's cache, block by block.
 
-The flat kernels of :mod:`sim.kernels.integrate` store each stage's derivative ``[v, f/m]`` and
-combine whole states in vectorised flat loops: fastest while a scene's scratch states fit in a
-core's cache. Past that memory traffic dominates, so ``step_fused`` evaluates the same derivative
+The flat steps (``step`` in :mod:`sim.kernels.template`) store each stage's derivative
+``[v, f/m]`` and combine whole states in vectorised flat loops: fastest while a scene's scratch
+states fit in a core's cache. Past that memory traffic dominates, so the streamed steps
+(``step_streamed`` there) evaluate the same derivative
 (the seed's loop: particle forces, coupled forces, contact) and takes it straight into the
 stage's combination (the next stage state, the RK4 sum), starting the next stage's force sum
 with each particle's own forces; a step touches three states (two alternating state buffers
@@ -15,18 +16,18 @@ faster); the other methods take one pass per stage that combines particle by par
 results are bitwise those of the flat kernels (the same operations in the same order), which
 the tests check.
 
-Called through ``sim.kernels.integrate.advance_streamed``.
+This module holds the passes and the schedule; the steps that call them, one method each, are
+compiled per scene from the template.
 """
 
 import numpy as np
 
-from .contact import add_listed_contacts, collide_particle, contact_force, list_contacts
+from .contact import collide_particle, contact_force
 from .field import call_field
 from .forces import (
     add_spring_span,
-    add_vortices,
+    add_vortex_fields,
     copy_xv,
-    fixed_force,
     particle_force,
     particle_forces_by_row,
 )
@@ -36,117 +37,32 @@ from .layout import (
     F_DRAG,
     F_GRAVITY,
     F_MAGNETIC,
-    M_EULER,
-    M_MIDPOINT,
-    M_RK4,
-    M_SYMPLECTIC_EULER,
-    M_VERLET,
+    M_IMPLICIT_EULER,
+    M_RK45,
     PP_DRAG,
     PP_M,
     PP_MINV,
-    W_CONTACTS,
-    W_K1,
-    W_TMP,
 )
 
 
-@kernel
-def step_fused(method, t, h, S, N, field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work,
-               fxv, max_abs, sched, d):
-    """One explicit step of length ``h`` from ``S`` into ``N`` (distinct; ``d`` a literal 2 or
-    3), streamed. Each stage sums the forces at its state, adds the contact forces, then one
-    ``_stage_*`` pass takes k = [v, f/m] and combines it (its docstring names the formula with
-    S the start state, T the stage state, c the stage coefficient and A an accumulator).
-    One-stage methods test the contacts inside their single pass; the others list them once
-    (``list_contacts``) and add the listed ones at every stage. The last pass also applies the
-    collisions to each particle (``collide_particle``) and checks it against ``max_abs``:
-    returns whether the new state is finite and bounded.
-
-    ``sched`` (``stage_schedule``) cuts the step into blocks of particles: in block ``b`` every
-    stage k goes up to the frontiers of row b, ``sched[b, 2k - 1]`` springs and ``sched[b, 2k]``
-    particles (column 0: the particles whose own forces at S are summed). A one-row schedule is
-    the plain streamed step, a pass over all particles per stage."""
-    f = fxv[0]
-    T = work[W_TMP]
-    lst = work[W_CONTACTS].reshape(S.size)
-    K = work[W_K1]  # a block's derivative, from its first particle (RK4)
-    grav, drag, control, magnetic = _particle_flags(flags)
-    listed = planes.shape[0] > 0 and method != M_EULER and method != M_SYMPLECTIC_EULER
-    nc = 0  # the contact list so far, then each stage's place in it
-    c1 = c2 = c3 = c4 = 0
-    steady = fixed_force(0, field, flags, sp_ij, vort)
-    for b in range(sched.shape[0]):
-        lo, hi = _span(sched, b, 0)
-        Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 0, S, T, N, f, pp, ctrl)
-        for i in range(Sb.shape[0]):
-            particle_force(ppb, g, grav, drag, control, magnetic, cb, Sb, fb, i, d)
-        before = nc
-        if listed:
-            nc = list_contacts(pp, S, planes, lst, lo, hi, nc, d)
-        refresh = not (steady and nc == before)  # no contact in the block: its force is fixed
-        c1 = _coupled(b, 1, sched, t, S, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv,
-                      lst, c1, nc, d)
-        Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 2, S, T, N, f, pp, ctrl)
-        if method == M_EULER:
-            if not _stage_axpy(h, False, True, Sb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
-                               max_abs, d):
-                return False
-        elif method == M_SYMPLECTIC_EULER:
-            if not _stage_kick_drift(h, Sb, Nb, fb, ppb, planes, h, max_abs, d):
-                return False
-        elif method == M_MIDPOINT:
-            _stage_axpy(0.5 * h, True, False, Sb, Sb, Tb, fb, ppb, g, flags, cb, planes, h,
-                        max_abs, d)
-            c2 = _coupled(b, 2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
-                          h, f, fxv, lst, c2, nc, d)
-            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 4, S, T, N, f, pp, ctrl)
-            if not _stage_axpy(h, False, False, Tb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
-                               max_abs, d):
-                return False
-        elif method == M_RK4:
-            _rk4_block(1, 0.5 * h, refresh, sched, b, 2, S, S, T, N, K, f, pp, g, flags, ctrl, d)
-            c2 = _coupled(b, 2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
-                          h, f, fxv, lst, c2, nc, d)
-            _rk4_block(2, 0.5 * h, refresh, sched, b, 4, T, S, T, N, K, f, pp, g, flags, ctrl, d)
-            c3 = _coupled(b, 3, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort, planes,
-                          h, f, fxv, lst, c3, nc, d)
-            _rk4_block(3, h, refresh, sched, b, 6, T, S, T, N, K, f, pp, g, flags, ctrl, d)
-            c4 = _coupled(b, 4, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes, h,
-                          f, fxv, lst, c4, nc, d)
-            _rk4_block(4, h / 6.0, False, sched, b, 8, T, S, N, N, K, f, pp, g, flags, ctrl, d)
-            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 8, S, T, N, f, pp, ctrl)
-            if not _collide_bounded(ppb, Nb, Sb, planes, fb, h, max_abs, d):
-                return False
-        elif method == M_VERLET:
-            # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-            _stage_verlet_predict(h, Sb, Tb, Nb, fb, ppb, g, flags, cb, d)
-            c2 = _coupled(b, 2, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f,
-                          fxv, lst, c2, nc, d)
-            Sb, Tb, Nb, fb, ppb, cb = _block(sched, b, 4, S, T, N, f, pp, ctrl)
-            if not _stage_verlet_correct(h, Tb, Sb, Nb, Nb, fb, ppb, planes, max_abs, d):
-                return False
-        else:
-            return False  # not an explicit method (the callers never pass one)
-    return True
-
-
 @inline_kernel
-def _block(sched, b, col, S, T, N, f, pp, ctrl):
+def block_views(sched, b, col, S, T, N, f, pp, ctrl):
     """The particles that row ``b`` of ``sched`` adds in column ``col``, of the arrays a stage
     pass reads and writes, as views."""
-    lo, hi = _span(sched, b, col)
+    lo, hi = span(sched, b, col)
     return S[lo:hi], T[lo:hi], N[lo:hi], f[lo:hi], pp[:, lo:hi], ctrl[lo:hi]
 
 
-@inline_kernel
-def _rk4_block(k, c, refresh, sched, b, col, X, S, out, A, K, f, pp, g, flags, ctrl, d):
-    """RK4 stage k on the particles that row ``b`` of ``sched`` adds in column ``col``, in the
+@kernel
+def rk4_block(k, c, refresh, sched, b, X, S, out, A, K, f, pp, g, flags, ctrl, d):
+    """RK4 stage k on the particles that row ``b`` of ``sched`` adds in column 2 k, in the
     flat kernels' loops (a few arrays each, so they vectorise): K = [X_v, f/m] into the
     scratch ``K``; then A = K (k = 1) or A + 2 K (k = 2, 3) and out = S + c K; or
     out = S + c (A + K) (k = 4). With ``refresh`` the particles' own forces at out then start
-    the next stage's force sum; without it (the last stage, or a block whose force is fixed
-    over the step) ``f`` is left as it is."""
-    lo, hi = _span(sched, b, col)
+    the next stage's force sum; without it (a block whose force is fixed over the step) and
+    after the last stage ``f`` is left as it is. A kernel of its own, called with a typed
+    ``k`` (not a literal: numba would compile it once per stage)."""
+    lo, hi = span(sched, b, 2 * k)
     m = pp[PP_M, lo:hi]
     minv = pp[PP_MINV, lo:hi]
     Xb = X[lo:hi]
@@ -170,7 +86,7 @@ def _rk4_block(k, c, refresh, sched, b, col, X, S, out, A, K, f, pp, g, flags, c
     else:
         for s in range(kf.size):
             of[s] = sf[s] + c * (af[s] + kf[s])
-    if refresh:
+    if refresh and k < 4:
         _own_forces_block(m, minv, pp[PP_DRAG, lo:hi], pp[:, lo:hi], g, flags, ctrl[lo:hi],
                           out[lo:hi], fb, d)
 
@@ -193,7 +109,7 @@ def _own_forces_block(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
 
 
 @inline_kernel
-def _collide_bounded(pp, N, S, planes, f, h, max_abs, d):
+def collide_bounded(pp, N, S, planes, f, h, max_abs, d):
     """The end of a step for a block: the collisions of its particles (start state ``S``),
     then whether every entry of ``N`` is finite and within ``max_abs``."""
     if planes.shape[0] > 0:
@@ -212,23 +128,24 @@ def bounded(y, max_abs):
 
 
 @inline_kernel
-def _span(sched, b, col):
+def span(sched, b, col):
     """The range that row ``b`` of ``sched`` adds in column ``col``: from the previous row's
     frontier to its own."""
     return (sched[b - 1, col] if b > 0 else 0), sched[b, col]
 
 
-@inline_kernel
-def _coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv, lst, c,
-             nc, d):
+@kernel
+def block_coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv, lst, c,
+                  nc, d):
     """Stage k's forces at state ``T`` (time ``t``) in block ``b``, after the particles' own:
     the springs of the block, the vortices and the user field (which only one-row schedules
     have), then the contact forces of the listed particles the stage's pass now reaches, from
-    place ``c`` of the list; returns the place reached."""
-    lo, hi = _span(sched, b, 2 * k - 1)
+    place ``c`` of the list; returns the place reached. A kernel of its own, compiled once per
+    dimension ``d``: the callers pass ``k``, ``c`` and ``nc`` typed, not as literals."""
+    lo, hi = span(sched, b, 2 * k - 1)
     add_spring_span(T, sp_ij, sp_par, lo, hi, f, fxv, d)
     if vort.shape[0] > 0:
-        add_vortices(T, vort, f)
+        add_vortex_fields(T, vort, f, d)
     if field != 0:
         copy_xv(T, fxv)
         call_field(field, t, fxv[1], fxv[2], f)
@@ -236,7 +153,8 @@ def _coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f,
     end = c
     while end < nc and lst[end] < reach:
         end += 1
-    add_listed_contacts(pp, T, S, planes, h, f, lst, c, end)
+    for q in range(c, end):
+        contact_force(pp, T, S, planes, h, f, int(lst[q]), d)
     return end
 
 
@@ -247,9 +165,9 @@ def _coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f,
 # pass. ``out`` may be ``T`` itself: each particle's k is read before its out is written.
 
 @kernel
-def _stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, max_abs, d):
+def stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, max_abs, d):
     """out = S + c k (Euler; the midpoint stages); the last pass if not ``refresh``."""
-    grav, drag, control, magnetic = _particle_flags(flags)
+    grav, drag, control, magnetic = particle_flags(flags)
     contacts = test and planes.shape[0] > 0
     for i in range(S.shape[0]):
         if contacts:
@@ -267,7 +185,7 @@ def _stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, m
 
 
 @kernel
-def _stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
+def stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
     """v' = v + c a; x' = x + c v' (symplectic Euler, T = S); tests the contacts; last pass."""
     contacts = planes.shape[0] > 0
     for i in range(S.shape[0]):
@@ -284,9 +202,9 @@ def _stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
 
 
 @kernel
-def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
+def stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
     """A_v = a0; out = [x + h v + h^2/2 a0, v + h a0]; refresh."""
-    grav, drag, control, magnetic = _particle_flags(flags)
+    grav, drag, control, magnetic = particle_flags(flags)
     hh = 0.5 * h * h
     for i in range(S.shape[0]):
         minv = pp[PP_MINV, i]
@@ -299,7 +217,7 @@ def _stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
 
 
 @kernel
-def _stage_verlet_correct(h, T, S, out, A, f, pp, planes, max_abs, d):
+def stage_verlet_correct(h, T, S, out, A, f, pp, planes, max_abs, d):
     """out = [T_x, v + h/2 (a0 + a1)]; last pass."""
     for i in range(S.shape[0]):
         minv = pp[PP_MINV, i]
@@ -325,9 +243,22 @@ def _finish(pp, out, S, planes, f, h, max_abs, i, d):
 
 
 @inline_kernel
-def _particle_flags(flags):
+def particle_flags(flags):
     return (flags[F_GRAVITY] != 0, flags[F_DRAG] != 0, flags[F_CONTROL] != 0,
             flags[F_MAGNETIC] != 0)
+
+
+#: state entries (2 n d) from which explicit steps are faster streamed (``use_streamed``): the
+#: crossover measured on this machine (2 MB of L2 cache per core) is about n = 8,000 in 2-D,
+#: where RK4's six scratch states stop fitting in the cache
+FUSED_MIN_STATE = 32_768
+
+
+def use_streamed(method: int, state_size: int) -> bool:
+    """Whether the streamed kernels (``advance_streamed`` of :mod:`sim.kernels.template`) are
+    the faster ones for integrator code ``method`` on a state of ``state_size`` (= 2 n d)
+    entries (plain Python, for the callers)."""
+    return method != M_IMPLICIT_EULER and method != M_RK45 and state_size >= FUSED_MIN_STATE
 
 
 #: particles per block of a ``stage_schedule``: a block's states, forces and parameters, about
@@ -337,7 +268,7 @@ BLOCK = 512
 
 def stage_schedule(n: int, sp_ij: np.ndarray, blocked: bool = True,
                    block: int = BLOCK) -> np.ndarray:
-    """The schedule ``step_fused`` follows, ``(n_blocks, 9)`` int64 (plain Python, for the
+    """The schedule the streamed steps follow, ``(n_blocks, 9)`` int64 (plain Python, for the
     callers): row b holds how many particles have their own forces summed (column 0) and, for
     each stage k = 1..4, how many springs have been added (column 2k - 1) and how many particles
     have been through the stage's pass (column 2k), once block b is done.
@@ -370,4 +301,4 @@ def stage_schedule(n: int, sp_ij: np.ndarray, blocked: bool = True,
     return np.stack(columns, axis=1).astype(np.int64)
 
 
-__all__ = ["BLOCK", "stage_schedule", "step_fused"]
+__all__ = ["BLOCK", "FUSED_MIN_STATE", "stage_schedule", "use_streamed"]

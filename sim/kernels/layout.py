@@ -69,7 +69,7 @@ W_K5 = 6  # rows 6-9 serve the adaptive Dormand-Prince stages
 W_K6 = 7
 W_K7 = 8
 W_YNEW = 9
-W_CONTACTS = 10  # the step's contact list, particle indices (see sim.kernels.contact.contact_list)
+W_CONTACTS = 10  # the step's contact list, particle indices (sim.kernels.contact.list_contacts)
 WORK_ROWS = 11
 
 # integrator codes
@@ -79,7 +79,7 @@ M_MIDPOINT = 2
 M_RK4 = 3
 M_VERLET = 4
 M_IMPLICIT_EULER = 5
-M_RK45 = 6  # adaptive: run by advance_adaptive, not step_once
+M_RK45 = 6  # adaptive: error control, see sim.kernels.template.advance_adaptive
 
 # status codes returned by the advance kernels
 OK = 0

@@ -1,0 +1,119 @@
+"""The derivative of one scene composition: the source that :mod:`sim.kernels.specialise` copies.
+
+Each copy sets the constants between the ``SPEC`` markers below and is compiled on its own:
+the dimension, whether the scene has springs (and how many), whether it has planes, and whether
+the integrator that calls it lists the step's contacts once (``LISTED``: midpoint, RK4, Verlet,
+rk45) or tests every particle in its single pass. numba treats a module's globals as
+compile-time constants and prunes the branches that test them before it types a function, so a
+copy compiles the spring and contact code only for scenes that have springs or planes, and its
+loops unroll over the ``DIM`` components. The forces on each particle alone (gravity, drag,
+control, magnetic), the vortices and a user field are switched by ``flags`` and the arrays'
+sizes instead, once per derivative and outside the particle loops: compiling them costs little,
+and a copy per combination of them would multiply the kernels a process compiles. The
+integrators that call it (:mod:`sim.kernels.steps`) share one copy.
+
+``deriv(t, Y, Yc, D, h, lst, nc, sc)`` writes dY/dt at the state ``Y`` ``(n, 2, d)`` into
+``D``, for the scene record ``sc`` (:class:`sim.kernels.record.Scene`).
+"""
+
+import numpy as np
+
+from .contact import contact_force, list_contacts
+from .field import call_field
+from .forces import (
+    add_spring,
+    add_spring_range,
+    add_vortices_2d,
+    add_vortices_3d,
+    copy_xv,
+    fixed_force,
+    particle_forces_by_row,
+)
+from .integrate import gather_particle
+from .jit import inline_kernel, kernel
+from .layout import PP_DRAG, PP_M, PP_MINV
+
+#: values of ``SPRINGS``: none; fewer than ``sim.kernels.forces.CALL_MIN`` (added inline, one
+#: by one); more (``add_spring_range``: chains' runs vectorised)
+NO_SPRINGS, FEW_SPRINGS, MANY_SPRINGS = 0, 1, 2
+
+# SPEC BEGIN
+DIM = 3
+SPRINGS = MANY_SPRINGS
+PLANES = True
+LISTED = True
+# SPEC END
+
+#: shared by every copy of a dimension: compiled once per process
+ADD_VORTICES = add_vortices_2d if DIM == 2 else add_vortices_3d
+
+
+# -- the derivative ------------------------------------------------------------------------------
+
+@inline_kernel
+def coupled_forces(t, Y, sc, f):
+    """Add the springs, vortices and user field the scene has into ``f``."""
+    if SPRINGS == FEW_SPRINGS:
+        for s in range(sc.sp_ij.shape[0]):
+            add_spring(Y, sc.sp_ij[s, 0], sc.sp_ij[s, 1], sc.sp_par, s, f, DIM)
+    elif SPRINGS == MANY_SPRINGS:  # as add_spring_span does for so many
+        scratch = sc.fxv[1:]
+        add_spring_range(Y, sc.sp_ij, sc.sp_par, np.int64(0), sc.sp_ij.shape[0], f,
+                         scratch.reshape(scratch.size), DIM)
+    if sc.vort.shape[0] > 0:
+        ADD_VORTICES(Y, sc.vort, f)
+    if sc.field != 0:
+        copy_xv(Y, sc.fxv)
+        call_field(sc.field, t, sc.fxv[1], sc.fxv[2], f)
+
+
+@kernel
+def deriv(t, Y, Yc, D, h, lst, nc, sc):
+    """dY/dt = [v, f/m] at ``Y`` and time ``t`` into ``D`` (the seed's loop: clear the
+    accumulator, sum every force, gather), the force left in ``sc.fxv[0]``.
+
+    The contacts are decided by the step's start state ``Yc``: with ``nc`` >= 0 the particles
+    in contact are the first ``nc`` of ``lst`` (``contacts_of``), with -1 every particle is
+    tested; ``h`` is the step the derivative serves (it caps friction). A kernel of its own:
+    inlined at every stage it would take numba longer to compile than the call costs."""
+    pp = sc.pp
+    f = sc.fxv[0]
+    particle_forces_by_row(pp[PP_M], pp[PP_MINV], pp[PP_DRAG], pp, sc.g, sc.flags, sc.ctrl, Y,
+                           f, DIM)
+    coupled_forces(t, Y, sc, f)
+    if LISTED:
+        for k in range(nc):
+            contact_force(pp, Y, Yc, sc.planes, h, f, int(lst[k]), DIM)
+    elif PLANES:
+        for i in range(Y.shape[0]):
+            contact_force(pp, Y, Yc, sc.planes, h, f, i, DIM)
+            gather_particle(pp, Y, f, D, i, DIM)
+        return
+    for i in range(Y.shape[0]):
+        gather_particle(pp, Y, f, D, i, DIM)
+
+
+@kernel
+def gather(pp, Y, f, D):
+    """D = [v, f/m] at ``Y`` with the force ``f``."""
+    for i in range(Y.shape[0]):
+        gather_particle(pp, Y, f, D, i, DIM)
+
+
+@inline_kernel
+def deriv_again(t, Y, Yc, D, h, lst, nc, sc):
+    """``deriv`` at a later stage of a step; where the force cannot have changed since the
+    first stage (``fixed_force``) only the gather, the accumulator still holding it."""
+    if fixed_force(nc, sc.field, sc.flags, sc.sp_ij, sc.vort):
+        gather(sc.pp, Y, sc.fxv[0], D)
+    else:
+        deriv(t, Y, Yc, D, h, lst, nc, sc)
+
+
+@inline_kernel
+def contacts_of(S, sc, lst):
+    """The step's contact count at its start state ``S``, the particles listed in ``lst``, or
+    -1 for a method that tests the contacts in its single pass or a scene without planes."""
+    if LISTED:
+        return np.int64(list_contacts(sc.pp, S, sc.planes, lst, 0, S.shape[0], 0, DIM))
+    return np.int64(-1)  # typed, not a literal: ``deriv`` compiles for one type of ``nc``

@@ -1,0 +1,458 @@
+"""The integrators of one scene composition: the source that :mod:`sim.kernels.specialise` copies.
+
+Each copy sets the constants between the ``SPEC`` markers below (the integrator, the dimension,
+whether the scene has planes) and imports the copy of :mod:`sim.kernels.derivative` made for the
+scene, and is compiled on its own. numba treats a module's globals as compile-time constants and
+prunes the branches that test them before it types a function, so a copy compiles one method in
+one dimension, with the contact handling only if the scene has planes. Integrators are composed
+of the derivative and the flat loops of :mod:`sim.kernels.integrate` (or, for large scenes, the
+stage passes of :mod:`sim.kernels.fused`). This file itself is the copy of a 3-D ``rk4`` scene
+with planes.
+
+The kernels take the state ``Y`` ``(n, 2, d)`` and the scene record ``sc``
+(:class:`sim.kernels.record.Scene`):
+
+- ``advance(Y, t0, dt, nsteps, sc, max_abs)`` -> ``(status, steps done)``: ``nsteps`` fixed
+  steps of ``dt`` seconds from time ``t0`` (not for ``rk45``).
+- ``advance_streamed(Y, t0, dt, nsteps, sc, max_abs, sched)``: the same for an explicit method
+  on a scene too large for a core's cache, block by block (``sched``: ``stage_schedule``).
+- ``advance_batch(Y, t0, dt, nsteps, sc, max_abs, status, done)`` and
+  ``advance_batch_parallel(..., nchunks)``: every copy of a ``BatchSystem`` (``Y``
+  ``(B, n, 2, d)``, ``t0`` ``(B,)`` advanced in place, ``sc`` the batch record); they return
+  the number of copies that diverged, each copy's status and steps done in ``status``, ``done``.
+- ``advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, sc, max_abs, stats, max_steps)``:
+  ``rk45`` with error control.
+- ``deriv``: the derivative, re-exported.
+
+Status codes are those of :mod:`sim.kernels.layout` (``OK``, ``DIVERGED``, ...). On divergence a
+kernel leaves the last finite state in ``Y`` and counts only the steps completed.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .adaptive import (
+    A21,
+    A31,
+    A32,
+    A41,
+    A42,
+    A43,
+    A51,
+    A52,
+    A53,
+    A54,
+    A61,
+    A62,
+    A63,
+    A64,
+    A65,
+    B1,
+    B3,
+    B4,
+    B5,
+    B6,
+    C2,
+    C3,
+    C4,
+    C5,
+    dp_combine,
+    dp_error_norm,
+)
+from .contact import collide_2d, collide_3d, list_contacts
+from .forces import (
+    fixed_force,
+    particle_force,
+)
+from .fused import (
+    block_coupled,
+    block_views,
+    bounded,
+    collide_bounded,
+    particle_flags,
+    rk4_block,
+    span,
+    stage_axpy,
+    stage_kick_drift,
+    stage_verlet_correct,
+    stage_verlet_predict,
+)
+from .implicit import implicit_euler_step
+from .integrate import axpy, copy_flat, kick_drift, rk4_combine
+from .jit import inline_kernel, kernel
+from .layout import (
+    DIVERGED,
+    M_EULER,
+    M_IMPLICIT_EULER,
+    M_MIDPOINT,
+    M_RK4,
+    M_RK45,
+    M_SYMPLECTIC_EULER,
+    M_VERLET,
+    OK,
+    STEP_LIMIT,
+    STEP_UNDERFLOW,
+    W_CONTACTS,
+    W_K1,
+    W_K2,
+    W_K3,
+    W_K4,
+    W_K5,
+    W_K6,
+    W_K7,
+    W_TMP,
+    W_Y0,
+    W_YNEW,
+)
+from .record import Scene
+
+# isort: split
+# SPEC BEGIN
+from .derivative import contacts_of, deriv, deriv_again  # a copy imports its derivative's
+
+METHOD = M_RK4
+DIM = 3
+PLANES = True
+# SPEC END
+
+#: methods that list the contacts once per step and add the listed ones at every stage
+LISTS_CONTACTS = PLANES and (METHOD == M_MIDPOINT or METHOD == M_RK4 or METHOD == M_VERLET
+                             or METHOD == M_RK45)
+#: shared by every copy of a dimension: compiled once per process
+COLLIDE = collide_2d if DIM == 2 else collide_3d
+
+
+
+
+# -- one fixed step ------------------------------------------------------------------------------
+
+@inline_kernel
+def step(t, h, S, N, sf, nf, Wf, sc):
+    """One step of ``METHOD`` from ``S`` into ``N`` (distinct; ``sf``, ``nf`` and ``Wf`` are
+    ``S``, ``N`` and ``sc.work`` seen flat): each stage's derivative goes into a row of
+    ``work``, and the states are combined in flat loops. Returns -1 when the implicit solve
+    broke down, else 0."""
+    work = sc.work
+    lst = Wf[W_CONTACTS]
+    nc = contacts_of(S, sc, lst)
+    K1 = work[W_K1]
+    if METHOD == M_EULER:
+        deriv(t, S, S, K1, h, lst, nc, sc)
+        axpy(nf, sf, h, Wf[W_K1])
+    elif METHOD == M_SYMPLECTIC_EULER:
+        # v' = v + h a(x, v, t); x' = x + h v'
+        deriv(t, S, S, K1, h, lst, nc, sc)
+        kick_drift(S, N, K1, h, DIM)
+    elif METHOD == M_MIDPOINT:
+        deriv(t, S, S, K1, h, lst, nc, sc)
+        axpy(Wf[W_TMP], sf, 0.5 * h, Wf[W_K1])
+        deriv_again(t + 0.5 * h, work[W_TMP], S, work[W_K2], h, lst, nc, sc)
+        axpy(nf, sf, h, Wf[W_K2])
+    elif METHOD == M_RK4:
+        T = work[W_TMP]
+        tmp = Wf[W_TMP]
+        deriv(t, S, S, K1, h, lst, nc, sc)
+        axpy(tmp, sf, 0.5 * h, Wf[W_K1])
+        deriv_again(t + 0.5 * h, T, S, work[W_K2], h, lst, nc, sc)
+        axpy(tmp, sf, 0.5 * h, Wf[W_K2])
+        deriv_again(t + 0.5 * h, T, S, work[W_K3], h, lst, nc, sc)
+        axpy(tmp, sf, h, Wf[W_K3])
+        deriv_again(t + h, T, S, work[W_K4], h, lst, nc, sc)
+        rk4_combine(nf, sf, h, Wf[W_K1], Wf[W_K2], Wf[W_K3], Wf[W_K4])
+    elif METHOD == M_VERLET:
+        # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
+        T = work[W_TMP]
+        K2 = work[W_K2]
+        deriv(t, S, S, K1, h, lst, nc, sc)
+        hh = 0.5 * h * h
+        for i in range(S.shape[0]):
+            for a in range(DIM):
+                T[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * K1[i, 1, a]
+                T[i, 1, a] = S[i, 1, a] + h * K1[i, 1, a]
+        deriv_again(t + h, T, S, K2, h, lst, nc, sc)
+        for i in range(S.shape[0]):
+            for a in range(DIM):
+                N[i, 0, a] = T[i, 0, a]
+                N[i, 1, a] = S[i, 1, a] + 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
+    elif METHOD == M_IMPLICIT_EULER:
+        # solved in place in N; the derivative leaves f0 in fxv[0], its output is scratch
+        copy_flat(nf, sf)
+        deriv(t, N, S, work[W_K4], h, lst, nc, sc)
+        if implicit_euler_step(h, N, sc.pp, sc.sp_ij, sc.sp_par, work, sc.fxv, sc.fxv[1, 0]) < 0:
+            return -1
+    return 0
+
+
+@inline_kernel
+def run_steps(Y, t0, dt, nsteps, sc, max_abs):
+    """``nsteps`` steps of ``dt`` from time ``t0``: (status, steps done). The steps alternate
+    between ``Y`` and ``work[W_Y0]`` (each reads one and writes the other), so the start of a
+    step, which the collisions and the rollback need, is never copied; the final state is
+    always left in ``Y``, and on divergence it is the last finite one."""
+    size = Y.size
+    Wf = sc.work.reshape((sc.work.shape[0], size))
+    yf = Y.reshape(size)
+    B = sc.work[W_Y0]
+    bf = Wf[W_Y0]
+    in_b = False  # whether the current state is in B
+    done = nsteps
+    for k in range(nsteps):
+        S, sf, N, nf = (B, bf, Y, yf) if in_b else (Y, yf, B, bf)
+        failed = step(t0 + k * dt, dt, S, N, sf, nf, Wf, sc)
+        if PLANES:
+            COLLIDE(sc.pp, N, S, sc.planes, sc.fxv[0], dt)
+        if failed or not bounded(nf, max_abs):
+            done = k
+            break
+        in_b = not in_b
+    if in_b:
+        copy_flat(yf, bf)
+    return (OK if done == nsteps else DIVERGED), done
+
+
+@kernel
+def advance(Y, t0, dt, nsteps, sc, max_abs):
+    """``nsteps`` fixed steps of one scene; see ``run_steps``."""
+    return run_steps(Y, t0, dt, nsteps, sc, max_abs)
+
+
+# -- a batch of copies ---------------------------------------------------------------------------
+
+@inline_kernel
+def copy_of(sc, b):
+    """Copy ``b``'s record in a batch record: its slices of the per-copy arrays."""
+    return Scene(sc.field, sc.pp[b], sc.g[b], sc.flags, sc.ctrl[b], sc.sp_ij, sc.sp_par[b],
+                 sc.vort[b], sc.planes[b], sc.work[b], sc.fxv[b])
+
+
+@inline_kernel
+def advance_copies(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done):
+    """Copies lo..hi-1, each on its own slices: a copy's result is bitwise that of stepping it
+    alone, whatever the batch size, its place in the batch or the thread count."""
+    for b in range(lo, hi):
+        s, k = run_steps(Y[b], t0[b], dt, nsteps, copy_of(sc, b), max_abs)
+        status[b] = s
+        done[b] = k
+        t0[b] += k * dt
+
+
+@inline_kernel
+def count_diverged(status):
+    bad = 0
+    for b in range(status.shape[0]):
+        if status[b] != 0:
+            bad += 1
+    return bad
+
+
+@kernel
+def advance_batch(Y, t0, dt, nsteps, sc, max_abs, status, done):
+    """Every copy, one after the other; returns the number that diverged."""
+    advance_copies(0, Y.shape[0], Y, t0, dt, nsteps, sc, max_abs, status, done)
+    return count_diverged(status)
+
+
+@kernel
+def _advance_chunk(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done):
+    advance_copies(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done)
+
+
+@njit(cache=True, parallel=True, _nrt=False, error_model="numpy")
+def advance_batch_parallel(Y, t0, dt, nsteps, sc, max_abs, status, done, nchunks):
+    """``advance_batch`` with the copies split into ``nchunks`` contiguous chunks that run on
+    numba's thread pool."""
+    B = Y.shape[0]
+    for c in prange(nchunks):
+        _advance_chunk((c * B) // nchunks, ((c + 1) * B) // nchunks, Y, t0, dt, nsteps, sc,
+                       max_abs, status, done)
+    return count_diverged(status)
+
+
+# -- adaptive Dormand-Prince 5(4) ----------------------------------------------------------------
+
+@kernel
+def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, sc, max_abs, stats, max_steps):
+    """From ``t0`` to ``t_end`` starting with step ``h``: (status, t reached, next h), with the
+    error control of :mod:`sim.kernels.adaptive`. ``stats`` (int64, 3) accumulates accepted
+    steps, rejected steps and derivative evaluations; after ``max_steps`` attempted steps it
+    stops with ``STEP_LIMIT``. On divergence, step-size underflow or the step limit ``Y``
+    holds the last accepted state. Collisions apply at accepted step boundaries, after which
+    the FSAL derivative is evaluated again (the collision changed the state)."""
+    work = sc.work
+    size = Y.size
+    y = Y.reshape(size)
+    Wf = work.reshape((work.shape[0], size))
+    Y0 = work[W_Y0]
+    K1 = work[W_K1]
+    K2 = work[W_K2]
+    K3 = work[W_K3]
+    K4 = work[W_K4]
+    K5 = work[W_K5]
+    K6 = work[W_K6]
+    K7 = work[W_K7]
+    T = work[W_TMP]
+    Yn = work[W_YNEW]
+    lst = Wf[W_CONTACTS]
+    nc = contacts_of(Y, sc, lst)
+    t = t0
+    deriv(t, Y, Y, K1, h, lst, nc, sc)
+    stats[2] += 1
+    rejected_last = False
+    attempts = 0
+    while t < t_end:
+        if attempts >= max_steps:
+            return STEP_LIMIT, t, h
+        attempts += 1
+        last = t + h * (1.0 + 1e-9) >= t_end  # no sliver of a step left over by round-off
+        hs = t_end - t if last else h
+        if hs <= 1e-14 * max(1.0, abs(t)):
+            return STEP_UNDERFLOW, t, h
+        dp_combine(T, Y, hs, A21, K1, 0.0, K1, 0.0, K1, 0.0, K1, 0.0, K1)
+        deriv_again(t + C2 * hs, T, Y, K2, hs, lst, nc, sc)
+        dp_combine(T, Y, hs, A31, K1, A32, K2, 0.0, K1, 0.0, K1, 0.0, K1)
+        deriv_again(t + C3 * hs, T, Y, K3, hs, lst, nc, sc)
+        dp_combine(T, Y, hs, A41, K1, A42, K2, A43, K3, 0.0, K1, 0.0, K1)
+        deriv_again(t + C4 * hs, T, Y, K4, hs, lst, nc, sc)
+        dp_combine(T, Y, hs, A51, K1, A52, K2, A53, K3, A54, K4, 0.0, K1)
+        deriv_again(t + C5 * hs, T, Y, K5, hs, lst, nc, sc)
+        dp_combine(T, Y, hs, A61, K1, A62, K2, A63, K3, A64, K4, A65, K5)
+        deriv_again(t + hs, T, Y, K6, hs, lst, nc, sc)
+        dp_combine(Yn, Y, hs, B1, K1, B3, K3, B4, K4, B5, K5, B6, K6)
+        deriv_again(t + hs, Yn, Y, K7, hs, lst, nc, sc)
+        stats[2] += 6
+        err = dp_error_norm(Y, Yn, hs, K1, K3, K4, K5, K6, K7, rtol, atol)
+        if not err <= 1.0:  # also rejects a NaN error
+            stats[1] += 1
+            fac = 0.2 if not err < math.inf else max(0.2, 0.9 * err ** -0.2)
+            h = hs * min(1.0, fac)
+            rejected_last = True
+            continue
+        stats[0] += 1
+        copy_flat(Wf[W_Y0], y)
+        copy_flat(y, Wf[W_YNEW])
+        t = t_end if last else t + hs
+        if PLANES:
+            COLLIDE(sc.pp, Y, Y0, sc.planes, sc.fxv[0], hs)
+        if not bounded(y, max_abs):
+            copy_flat(y, Wf[W_Y0])
+            return DIVERGED, t - hs, hs
+        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+        if rejected_last:
+            fac = min(1.0, fac)
+        rejected_last = False
+        if not last or hs >= h:
+            h = min(h_max, hs * fac)
+        if PLANES:
+            nc = contacts_of(Y, sc, lst)  # the collisions changed the state
+            deriv(t, Y, Y, K1, h, lst, nc, sc)
+            stats[2] += 1
+        else:
+            copy_flat(Wf[W_K1], Wf[W_K7])
+    return OK, t, h
+
+
+# -- large scenes: the same steps streamed, a block of particles at a time ----------------------
+
+@inline_kernel
+def step_streamed(t, h, S, N, sc, max_abs, sched):
+    """One explicit step of ``METHOD`` from ``S`` into ``N`` for a scene too large for a core's
+    cache, streamed (:mod:`sim.kernels.fused`): each stage sums the forces at its state, adds
+    the contact forces, then one ``_stage_*`` pass takes k = [v, f/m] straight into the stage's
+    combination. ``sched`` (``stage_schedule``) cuts the step into blocks of particles, in each
+    of which every stage goes as far as the springs allow; the last pass applies the collisions
+    and checks each particle against ``max_abs``. Returns whether the new state is finite and
+    bounded; bitwise the flat ``step``'s result."""
+    field = sc.field
+    pp = sc.pp
+    g = sc.g
+    flags = sc.flags
+    ctrl = sc.ctrl
+    sp_ij = sc.sp_ij
+    sp_par = sc.sp_par
+    vort = sc.vort
+    planes = sc.planes
+    work = sc.work
+    fxv = sc.fxv
+    f = fxv[0]
+    T = work[W_TMP]
+    lst = work[W_CONTACTS].reshape(S.size)
+    K = work[W_K1]  # a block's derivative, from its first particle (RK4)
+    grav, drag, control, magnetic = particle_flags(flags)
+    # the stages as typed integers: numba compiles a kernel once per literal argument
+    k1, k2, k3, k4 = np.int64(1), np.int64(2), np.int64(3), np.int64(4)
+    nc = np.int64(0)  # the contact list so far, then each stage's place in it
+    c1 = c2 = c3 = c4 = np.int64(0)
+    steady = fixed_force(0, field, flags, sp_ij, vort)
+    for b in range(sched.shape[0]):
+        lo, hi = span(sched, b, 0)
+        Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 0, S, T, N, f, pp, ctrl)
+        for i in range(Sb.shape[0]):
+            particle_force(ppb, g, grav, drag, control, magnetic, cb, Sb, fb, i, DIM)
+        before = nc
+        if LISTS_CONTACTS:
+            nc = list_contacts(pp, S, planes, lst, lo, hi, nc, DIM)
+        refresh = not (steady and nc == before)  # no contact in the block: its force is fixed
+        c1 = block_coupled(b, k1, sched, t, S, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv,
+                           lst, c1, nc, DIM)
+        Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 2, S, T, N, f, pp, ctrl)
+        if METHOD == M_EULER:
+            if not stage_axpy(h, False, True, Sb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+                               max_abs, DIM):
+                return False
+        elif METHOD == M_SYMPLECTIC_EULER:
+            if not stage_kick_drift(h, Sb, Nb, fb, ppb, planes, h, max_abs, DIM):
+                return False
+        elif METHOD == M_MIDPOINT:
+            stage_axpy(0.5 * h, True, False, Sb, Sb, Tb, fb, ppb, g, flags, cb, planes, h,
+                        max_abs, DIM)
+            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+                               planes, h, f, fxv, lst, c2, nc, DIM)
+            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 4, S, T, N, f, pp, ctrl)
+            if not stage_axpy(h, False, False, Tb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+                               max_abs, DIM):
+                return False
+        elif METHOD == M_RK4:
+            rk4_block(k1, 0.5 * h, refresh, sched, b, S, S, T, N, K, f, pp, g, flags, ctrl, DIM)
+            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+                               planes, h, f, fxv, lst, c2, nc, DIM)
+            rk4_block(k2, 0.5 * h, refresh, sched, b, T, S, T, N, K, f, pp, g, flags, ctrl, DIM)
+            c3 = block_coupled(b, k3, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+                               planes, h, f, fxv, lst, c3, nc, DIM)
+            rk4_block(k3, h, refresh, sched, b, T, S, T, N, K, f, pp, g, flags, ctrl, DIM)
+            c4 = block_coupled(b, k4, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes,
+                               h, f, fxv, lst, c4, nc, DIM)
+            rk4_block(k4, h / 6.0, refresh, sched, b, T, S, N, N, K, f, pp, g, flags, ctrl, DIM)
+            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 8, S, T, N, f, pp, ctrl)
+            if not collide_bounded(ppb, Nb, Sb, planes, fb, h, max_abs, DIM):
+                return False
+        elif METHOD == M_VERLET:
+            # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
+            stage_verlet_predict(h, Sb, Tb, Nb, fb, ppb, g, flags, cb, DIM)
+            c2 = block_coupled(b, k2, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes,
+                               h, f, fxv, lst, c2, nc, DIM)
+            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 4, S, T, N, f, pp, ctrl)
+            if not stage_verlet_correct(h, Tb, Sb, Nb, Nb, fb, ppb, planes, max_abs, DIM):
+                return False
+    return True
+
+
+@kernel
+def advance_streamed(Y, t0, dt, nsteps, sc, max_abs, sched):
+    """``advance`` with streamed steps (explicit methods only): bitwise the same result, faster
+    once a scene's scratch states outgrow the cache (``sim.kernels.fused.use_streamed``)."""
+    size = Y.size
+    B = sc.work[W_Y0]
+    in_b = False  # whether the current state is in B
+    for k in range(nsteps):
+        S = B if in_b else Y
+        N = Y if in_b else B
+        if not step_streamed(t0 + k * dt, dt, S, N, sc, max_abs, sched):
+            if in_b:
+                copy_flat(Y.reshape(size), B.reshape(size))
+            return DIVERGED, k
+        in_b = not in_b
+    if in_b:
+        copy_flat(Y.reshape(size), B.reshape(size))
+    return OK, nsteps

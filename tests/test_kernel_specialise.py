@@ -1,0 +1,132 @@
+"""Kernels compiled for the scene at hand (``sim.kernels.specialise``).
+
+A scene compiles the copy of the kernel templates made for its composition (integrator,
+dimension, springs, planes) and nothing else; the copies' files are written once and reused by
+later processes, whose kernels load from numba's cache. Their results are those of the NumPy
+reference (``tests/test_sim_reference.py``) and bitwise the same whichever path a scene takes
+(``tests/test_sim_streamed.py``, ``tests/test_sim_fixed_force.py``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sim
+from sim.kernels import derivative, specialise
+from sim.kernels.layout import M_EULER, M_IMPLICIT_EULER, M_RK4, M_RK45, M_SYMPLECTIC_EULER
+from sim.kernels.specialise import Spec
+
+_PROBE = """
+import json, os, sys
+import numpy as np
+import sim
+from sim.kernels import specialise
+ps = sim.ParticleSystem(np.array([[0.0, 1.0], [1.0, 1.0]]))
+ps.add(sim.Gravity([0.0, -9.81]), sim.Plane([0.0, 0.0], [0.0, 1.0]))
+ps.run(0.01, 1e-3, "rk4")
+mods = list(specialise._MODULES.items())
+print(json.dumps({
+    "specs": [list(spec) for spec, _ in mods],
+    "files": sorted(os.listdir(specialise.generated_dir())),
+    "compiled": {spec.name: {name: len(getattr(m, name).signatures) for name in
+                 ("advance", "advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
+                 for spec, m in mods},
+    "hits": sum(sum(m.advance.stats.cache_hits.values()) for _, m in mods),
+    "y": ps.get_state().tolist(),
+}))
+"""
+
+
+def _probe(cache: Path) -> dict:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(_PROBE)], env=env, check=True,
+                         capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_scene_compiles_only_its_own_composition_and_a_later_process_loads_it(
+        tmp_path: Path) -> None:
+    cold = _probe(tmp_path)
+    assert cold["specs"] == [list(Spec(M_RK4, 2, derivative.NO_SPRINGS, True))]
+    assert cold["files"] == ["derivative_2d_planes_listed.py", "rk4_2d_planes.py"]
+    assert cold["compiled"] == {"rk4_2d_planes": {"advance": 1, "advance_batch": 0,
+                                                  "advance_streamed": 0,
+                                                  "advance_adaptive": 0, "deriv": 1}}
+    folder = next(tmp_path.glob("sim-specialised/*"))
+    stamps = {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")}
+    warm = _probe(tmp_path)
+    assert warm["hits"] == 1 and warm["y"] == cold["y"]
+    assert {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")} == stamps  # not rewritten
+
+
+@pytest.mark.parametrize("method", [M_EULER, M_SYMPLECTIC_EULER, M_RK4, M_IMPLICIT_EULER,
+                                    M_RK45])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_copy_sets_the_constants_of_its_composition_and_nothing_else(method: int,
+                                                                      dim: int) -> None:
+    spec = Spec.of(method, dim, n_springs=100, n_planes=1)
+    assert spec.springs == derivative.MANY_SPRINGS and spec.planes
+    text = spec.source()
+    block = text[text.index("# SPEC BEGIN"):text.index("# SPEC END")]
+    assert f"DIM = {dim}\n" in block and "PLANES = True\n" in block
+    assert "import contacts_of, deriv, deriv_again" in block
+    assert specialise._module_name(spec.derivative_name) in block
+    # the rest of the file is the template's, unchanged
+    template = specialise._TEMPLATES["steps"]
+    assert text.replace(block, "") == template.replace(
+        template[template.index("# SPEC BEGIN"):template.index("# SPEC END")], "")
+    listed = method in (M_RK4, M_RK45)
+    assert spec.listed == listed
+    assert f"LISTED = {listed}\n" in spec.derivative_source()
+
+
+def test_spring_counts_and_planes_choose_the_composition() -> None:
+    assert Spec.of(M_RK4, 2, 0, 0) == Spec(M_RK4, 2, derivative.NO_SPRINGS, False)
+    assert Spec.of(M_RK4, 2, 1, 0).springs == derivative.FEW_SPRINGS
+    assert Spec.of(M_RK4, 2, 63, 2).springs == derivative.FEW_SPRINGS
+    assert Spec.of(M_RK4, 2, 64, 2).springs == derivative.MANY_SPRINGS
+    assert Spec.of(M_RK4, 3, 64, 2).name == "rk4_3d_springs2_planes"
+    assert Spec.of(M_EULER, 3, 64, 2).derivative_name == "derivative_3d_springs2_planes"
+
+
+def test_methods_that_handle_contacts_alike_share_a_derivative() -> None:
+    ps = sim.ParticleSystem(np.array([[0.0, 0.5, 0.0], [0.3, 0.5, 0.0]]))
+    ps.add(sim.Gravity([0.0, -9.81, 0.0]), sim.DampedSprings([(0, 1)], 50.0),
+           sim.Plane([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    for method in ("midpoint", "rk4", "verlet", "rk45"):
+        ps.run(0.01, 1e-3, method)
+    names = {spec.derivative_name for spec in ps._specs.values()}
+    assert names == {"derivative_3d_springs1_planes_listed"}
+    assert len({id(specialise.kernels(spec).deriv) for spec in ps._specs.values()}) == 1
+
+
+def test_a_generated_file_is_written_once_and_replaced_only_if_it_differs(
+        tmp_path: Path) -> None:
+    path = tmp_path / "k.py"
+    specialise._write_once(path, "A = 1\n")
+    stamp = path.stat().st_mtime_ns
+    specialise._write_once(path, "A = 1\n")
+    assert path.stat().st_mtime_ns == stamp
+    specialise._write_once(path, "A = 2\n")
+    assert path.read_text() == "A = 2\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["k.py"]  # no temporary file left
+
+
+def test_generated_files_follow_numba_cache_dir(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert specialise.generated_dir() == tmp_path / "sim-specialised" / specialise.DIGEST
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # a file where the folder should be: the next candidate is taken
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(blocked))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert specialise.generated_dir() == (tmp_path / "xdg" / "particle-sim" / "specialised"
+                                          / specialise.DIGEST)
