@@ -5,9 +5,12 @@ which every measurement runs once, in turn: see ``sim.bench.timing``) for
 a single env of each task, the native ChainReach vector env at N = 1, 64, 256, 1024, the
 ChainLift, RopeShape and ClothFold (picker tasks) ones at N = 64, 256, those of the tasks
 controlled through a field (TornadoHerd, MagnetSteer, SoftWalker) at N = 256, the bare batched
-simulation each runs on, the vector env's overhead over it, Reacher-v5 (single and
-``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make`` time with a cold and a
-warm numba cache. Actions are drawn beforehand from a numpy Generator.
+simulation each runs on, the vector env's overhead over it, the ChainReach vector env at N = 256
+stepping its physics on 1 and 2 threads and with the automatic choice (``num_threads=None``),
+Reacher-v5 (single and ``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make``
+time with a cold and a warm numba cache. Actions are drawn beforehand from a numpy Generator.
+``--burner`` keeps the last core busy throughout (a pure-Python loop pinned to it), as another
+process on a shared machine would.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ LIFT_NS = (64, 256)  # ChainLift-v0's vector env
 ROPE_NS = (64, 256)  # RopeShape-v0's vector env
 CLOTH_NS = (64, 256)  # ClothFold-v0's vector env (144 particles, implicit Euler: slow)
 FIELD_N = 256  # the field-controlled tasks' vector envs
+THREAD_N, THREADS = 256, (1, 2, None)  # ChainReach's vector env on 1, 2, automatic threads
 #: each field-controlled task's target: vector env at N = 256 / sync Reacher-v5 at N = 64
 FIELD_TARGETS = {"particle_env/TornadoHerd-v0": 5.0, "particle_env/MagnetSteer-v0": 20.0,
                  "particle_env/SoftWalker-v0": 10.0}
@@ -88,24 +92,28 @@ def single_env_timer(env_id: str, steps: int) -> Callable[[], float]:
     return rate_timer(step, steps, 1)
 
 
-def parallel_rates(env_id: str, n: int, calls: int, repeats: int) -> tuple[float, float, int]:
-    """(serial, prange) bare batched-sim env steps per second at ``n`` copies called back to
-    back (the thread pool's best case), and the thread count."""
+def thread_timer(env_id: str, n: int, calls: int, num_threads: int | None
+                 ) -> Callable[[], float]:
+    """Timer of the vector env at ``n`` copies stepping its physics on ``num_threads`` threads
+    (``None``: automatic), in env steps per second."""
     import gymnasium as gym
 
-    from sim.batch import BatchSystem
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                        num_threads=num_threads)
+    venv.reset(seed=0)
+    acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
+    acts = acts.astype(np.float32)
+    for k in range(min(calls, 5)):  # compile, and let an automatic one measure its step
+        venv.step(acts[k])
+    return rate_timer(lambda k: venv.step(acts[k]), calls, n)
 
-    proto = gym.make(env_id).unwrapped
-    serial = BatchSystem(proto.system, n, parallel_threshold=10**9)
-    par = BatchSystem(proto.system, n, parallel_threshold=1)
-    for b in (serial, par):
-        b.ctrl[:, 0] = 1.0
-    rates: dict[int, list[float]] = {0: [], 1: []}
-    for _ in range(repeats):
-        for key, b in enumerate((serial, par)):
-            rates[key].append(median_rate(
-                lambda k, b=b: proto.advance_physics(b), calls, 1))
-    return (float(np.median(rates[0])) * n, float(np.median(rates[1])) * n, par.threads)
+
+def start_burner() -> subprocess.Popen[bytes]:
+    """A pure-Python loop in another process, pinned to the last core: the other core busy."""
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    cores = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(burner.pid, {cores[-1]})
+    return burner
 
 
 def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
@@ -188,7 +196,19 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m particle_env.bench", description=__doc__)
     parser.add_argument("--quick", action="store_true",
                         help="fewer steps and rounds, no cold-cache make (about 20 s)")
+    parser.add_argument("--burner", action="store_true",
+                        help="keep the last core busy (a pure-Python loop pinned to it) "
+                             "throughout, as another process on a shared machine would")
     args = parser.parse_args(argv)
+    burner = start_burner() if args.burner else None
+    try:
+        return _report(args)
+    finally:
+        if burner is not None:
+            burner.kill()
+
+
+def _report(args: argparse.Namespace) -> int:
     import particle_env
 
     # short samples (10-60 ms), every one once per round, medians over the rounds
@@ -222,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     for n in CLOTH_NS:
         timers["vector", cloth, n], timers["bare", cloth, n] = actuated_vector_timers(
             cloth, n, 2 if args.quick else 3)
+    for k in THREADS:
+        timers["threads", k] = thread_timer(chain, THREAD_N, max(env_steps // THREAD_N, 5), k)
     reacher = reacher_timers(steps // 4, 20)
     if reacher is not None:
         timers["reacher", 1], timers["reacher", 64] = reacher
@@ -257,9 +279,13 @@ def main(argv: list[str] | None = None) -> int:
                      f"{med(('vector', env_id)):,.0f}",
                      f"bare sim (physics only) {med(('bare', env_id)):,.0f}/s, overhead "
                      f"{overhead:+.0%}"))
-    ser, par, threads = parallel_rates(chain, 1024, max(env_steps // 1024, 5), 7)
-    rows.append(("bare sim N=1024, prange", f"{par:,.0f}",
-                 f"{threads} threads, back to back; serial {ser:,.0f}/s ({par / ser:.2f}x)"))
+    one = rates["threads", 1]
+    for k in THREADS:
+        note = ("" if k == 1 else
+                f"{paired_ratio(rates['threads', k], one):.2f}x of 1 thread (target >= 1.7 "
+                "on an idle machine, >= 0.95 with the other core busy)")
+        rows.append((f"vector ChainReach N={THREAD_N}, {k or 'automatic'} thread(s)",
+                     f"{med(('threads', k)):,.0f}", note))
     if reacher is None:
         rows.append(("Reacher-v5 (MuJoCo)", "not installed",
                      'pip install "particle-gym[mujoco]" to compare'))

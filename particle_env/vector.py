@@ -30,8 +30,9 @@ class ParticleVectorEnv(VectorEnv):
         is reset by the following ``step``, which returns its first observation with reward 0)
         or ``AutoresetMode.SAME_STEP`` (reset at once; the final observation goes to
         ``info["final_obs"]`` with mask ``info["_final_obs"]``).
-    :param threads: worker threads for large N; ``parallel_threshold``: smallest N stepped in
-        parallel (see ``sim.batch``).
+    :param num_threads: threads that step the copies' physics: an integer >= 1, or ``None``
+        (automatic: more than one only once a step is measured to cost enough, see
+        ``sim.BatchSystem``). Results do not depend on it.
     :param env_kwargs: the single env's constructor arguments (scene, reward, integrator).
     """
 
@@ -42,8 +43,7 @@ class ParticleVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 threads: int | None = None, parallel_threshold: int | None = None,
-                 **env_kwargs: Any) -> None:
+                 num_threads: int | None = None, **env_kwargs: Any) -> None:
         num_envs = ck.integer("num_envs", num_envs, 1)
         max_episode_steps = (self.env_class.default_max_episode_steps if max_episode_steps is None
                              else ck.integer("max_episode_steps", max_episode_steps, 1,
@@ -57,13 +57,10 @@ class ParticleVectorEnv(VectorEnv):
         if mode not in modes:
             raise ValueError(f"autoreset_mode must be one of {', '.join(map(str, modes))}; got "
                              f"{autoreset_mode!r}")
-        threads = None if threads is None else ck.integer("threads", threads, 1)
-        parallel_threshold = (None if parallel_threshold is None
-                              else ck.integer("parallel_threshold", parallel_threshold, 1))
+        num_threads = None if num_threads is None else ck.integer("num_threads", num_threads, 1)
         self._init_kwargs = {"num_envs": num_envs, "max_episode_steps": max_episode_steps,
                              "render_mode": render_mode, "autoreset_mode": mode,
-                             "threads": threads, "parallel_threshold": parallel_threshold,
-                             **env_kwargs}
+                             "num_threads": num_threads, **env_kwargs}
         self.proto = self.env_class(**env_kwargs)
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
@@ -74,8 +71,7 @@ class ParticleVectorEnv(VectorEnv):
         self.single_observation_space = self.proto.observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.batch = BatchSystem(self.proto.system, self.num_envs, threads=threads,
-                                 parallel_threshold=parallel_threshold)
+        self.batch = BatchSystem(self.proto.system, self.num_envs, num_threads=num_threads)
         N = self.num_envs
         self._target = np.zeros((N, self.proto.system.dim))
         self._act = np.zeros((N, self.single_action_space.shape[0]))

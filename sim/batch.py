@@ -8,16 +8,16 @@ parameters ``pp``, gravity ``g``, spring parameters ``sp_par``, vortices ``vort`
 
 Each copy is stepped by the single-system kernel, so results are bitwise identical to stepping
 each copy alone and do not depend on the thread count. Copies take the flat kernels whatever
-their size (the streamed kernels of large single scenes give the same result). Small batches run
-serially: numba's thread pool costs tens of microseconds to wake on a loaded machine, more than a
-small batch's work; batches of at least ``parallel_threshold`` copies run on the pool.
+their size (the streamed kernels of large single scenes give the same result). A batch whose
+step costs enough runs its copies in chunks on several threads (:mod:`sim.threads`); a cheap one
+runs serially, as handing chunks to other threads costs tens of microseconds.
 """
 
 from __future__ import annotations
 
+import time
 import types
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -26,7 +26,6 @@ from . import scene_params as sp
 from . import validate as ck
 from .forces import MagneticField, Tornado
 from .kernels.layout import PP_DRAG, PP_M, PP_QB, SP_KD, SP_KS, SP_REST
-from .kernels.record import Scene
 from .kernels.specialise import Spec, kernels
 from .system import (
     ADAPTIVE_METHODS,
@@ -38,17 +37,26 @@ from .system import (
     _particle_rows,
     _write_masses,
 )
+from .threads import available_cores, pool
 
-#: batch size from which ``BatchSystem.advance`` uses the thread pool. Measured on this 2-core
-#: machine under load (8-particle chain, 4 substeps, ~1.8 us per copy): called back to back the
-#: pool halves the time from B = 16 up, but after any pause between calls (a policy's forward
-#: pass, even a 1 ms sleep) the OpenMP pool takes ~15 ms to wake, more than B = 4096 copies cost
-#: serially (the workqueue layer wakes fast but gained nothing on busy cores). So the default
-#: keeps every realistic batch serial; pass ``parallel_threshold`` on an idle many-core machine.
-PARALLEL_THRESHOLD = 4096
+#: serial seconds of work per ``advance`` from which an automatic batch (``num_threads=None``)
+#: takes several threads: waking the workers and handing out chunks costs ~20-50 us on this
+#: 2-core machine, so a cheaper advance stays on the calling thread
+PARALLEL_MIN_SECONDS = 150e-6
+#: chunks per thread: small enough that a worker the OS is slow to schedule holds back little
+CHUNKS_PER_THREAD = 4
 
 #: the integrators a batch (and an environment) can use: ``sim.METHODS`` minus the adaptive ones
 FIXED_STEP_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in ADAPTIVE_METHODS)
+
+
+def chunk_bounds(num: int, threads: int) -> np.ndarray:
+    """``(threads, k + 1)`` int64: row t holds the bounds of thread t's ``k`` chunks of the
+    ``num`` copies, ``CHUNKS_PER_THREAD`` each (fewer if there are fewer copies), the rows
+    contiguous in order (see ``advance_batch`` in ``sim.kernels.steps``)."""
+    k = max(1, min(CHUNKS_PER_THREAD, num // threads))
+    edges = [(c * num) // (threads * k) for c in range(threads * k + 1)]
+    return np.array([edges[t * k:(t + 1) * k + 1] for t in range(threads)], dtype=np.int64)
 
 
 class BatchSystem:
@@ -56,24 +64,23 @@ class BatchSystem:
 
     :param template: the system whose scene (forces, planes) and state every copy starts from.
     :param num: number of copies B >= 1.
-    :param threads: worker threads for large batches (default: numba's thread count, read when
-        a batch first runs on the pool: reading it starts numba's OpenMP pool, which resets the
-        thread count of every OpenMP user in the process, torch's included).
-    :param parallel_threshold: smallest B that uses the thread pool (``None``: the module default
-        ``PARALLEL_THRESHOLD``; a huge value forces serial stepping).
+    :param num_threads: threads that step the copies, an integer >= 1 (1: serial), or ``None``
+        (the default) for automatic: serial until an advance is measured to cost at least
+        ``PARALLEL_MIN_SECONDS``, then as many threads as the process has cores (at most one
+        per copy). The threads are Python threads over GIL-free kernels (``sim.threads``), not
+        numba's OpenMP pool, whose start would reset the thread count of every OpenMP user in
+        the process (torch's included). Results do not depend on it.
 
     The per-copy arrays (``Y``, ``t``, ``ctrl``, ``pp``, ``g``, ``sp_par``, ``vort``, ``planes``)
     are meant to be written in place (``batch.pp[b] = ...``), never reassigned.
     """
 
-    def __init__(self, template: ParticleSystem, num: int, *, threads: int | None = None,
-                 parallel_threshold: int | None = None) -> None:
+    def __init__(self, template: ParticleSystem, num: int, *,
+                 num_threads: int | None = None) -> None:
         if not isinstance(template, ParticleSystem):
             raise ValueError(f"template must be a sim.ParticleSystem, got {template!r}")
         num = ck.integer("num", num, 1)
-        threads = None if threads is None else ck.integer("threads", threads, 1)
-        parallel_threshold = (None if parallel_threshold is None
-                              else ck.integer("parallel_threshold", parallel_threshold, 1))
+        num_threads = None if num_threads is None else ck.integer("num_threads", num_threads, 1)
         scene = template.packed()
         field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template.kernel_args
 
@@ -101,9 +108,8 @@ class BatchSystem:
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
         self._field = template._field
         self._owner: ParticleSystem | None = None
-        self._threads = int(threads) if threads is not None else None
-        self.parallel_threshold = (PARALLEL_THRESHOLD if parallel_threshold is None
-                                   else int(parallel_threshold))
+        self.num_threads = num_threads
+        self._serial_cost = 0.0  # least seconds per copy-step measured serially (automatic)
         self._status = np.zeros(num, dtype=np.int64)
         self._done = np.zeros(num, dtype=np.int64)
         self._bind()
@@ -135,33 +141,40 @@ class BatchSystem:
         self._keep_alive = ps.packed().keep_alive
         self._field = ps._field
         self._owner = ps
-        self._threads = 1
-        self.parallel_threshold = 2
+        self.num_threads = 1
+        self._serial_cost = 0.0
         self._status = np.zeros(1, dtype=np.int64)
         self._done = np.zeros(1, dtype=np.int64)
         self._bind()
         return self
 
-    @property
-    def threads(self) -> int:
-        """Worker threads for batches of at least ``parallel_threshold`` copies."""
-        if self._threads is None:
-            self._threads = numba.get_num_threads()
-        return self._threads
-
     def _bind(self) -> None:
-        # the kernels' array arguments, fixed: the arrays are changed in place, never replaced
-        self._record = Scene(self.field, self.pp, self.g, self.flags, self.ctrl, self.sp_ij,
-                             self.sp_par, self.vort, self.planes, self.work, self.fxv)
-        self._specs: dict[int, Spec] = {}
+        # the kernels' array arguments (the fields of sim.kernels.record.Scene), fixed: the
+        # arrays are changed in place, never replaced
+        self._arrays = (self.field, self.pp, self.g, self.flags, self.ctrl, self.sp_ij,
+                        self.sp_par, self.vort, self.planes, self.work, self.fxv)
+        self._modules: dict[int, types.ModuleType] = {}  # its kernels, by integrator code
+        # the chunks of copies and their counters (see chunk_bounds), by thread count; on one
+        # thread a single chunk of every copy
+        self._whole = (np.array([[0, self.num]], dtype=np.int64), np.zeros(1, dtype=np.int64))
+        self._chunks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def threads_for(self, nsteps: int) -> int:
+        """The threads an ``advance`` of ``nsteps`` steps would take now."""
+        if self.num_threads is not None:
+            return min(self.num_threads, self.num)
+        work = self._serial_cost * self.num * nsteps
+        if work < PARALLEL_MIN_SECONDS:
+            return 1
+        return min(available_cores(), self.num)
 
     def _kernels(self, code: int) -> types.ModuleType:
         """The kernels compiled for the scene's composition and integrator ``code``."""
-        spec = self._specs.get(code)
-        if spec is None:
-            spec = self._specs[code] = Spec.of(code, self.dim, self.sp_ij.shape[0],
-                                               self.planes.shape[1])
-        return kernels(spec)
+        module = self._modules.get(code)
+        if module is None:
+            module = self._modules[code] = kernels(Spec.of(code, self.dim, self.sp_ij.shape[0],
+                                                           self.planes.shape[1]))
+        return module
 
     # -- views -----------------------------------------------------------------------------
     @property
@@ -328,12 +341,31 @@ class BatchSystem:
         owner = self._owner
         if owner is not None:
             self.t[0] = owner.t
-        kern = self._kernels(code)
-        args = (self.Y, self.t, dt, nsteps, self._record, self.max_abs, self._status, self._done)
-        if self.num >= self.parallel_threshold and self.threads > 1:
-            bad = kern.advance_batch_parallel(*args, min(self.threads, self.num))
+        step = self._kernels(code).advance_batch
+        threads = self.threads_for(nsteps)
+        args = (self.Y, self.t, dt, nsteps, self.max_abs, self._status, self._done,
+                *self._arrays)
+        if threads == 1:
+            measure = self.num_threads is None and nsteps > 0 and bool(step.signatures)
+            whole, taken = self._whole
+            taken[0] = 0
+            start = time.perf_counter()
+            bad = step(whole, taken, 0, *args)
+            if measure:  # not a call that compiled or loaded the kernel
+                cost = (time.perf_counter() - start) / (self.num * nsteps)
+                known = self._serial_cost
+                self._serial_cost = cost if known == 0.0 else min(cost, known)
         else:
-            bad = kern.advance_batch(*args)
+            found = self._chunks.get(threads)
+            if found is None:
+                found = self._chunks[threads] = (chunk_bounds(self.num, threads),
+                                                 np.zeros(threads, dtype=np.int64))
+            chunks, taken = found
+            taken[:] = 0
+            # each thread runs the kernel once, from its own chunks: it takes chunks until
+            # none is left
+            pool(threads).run(lambda t: step(chunks, taken, t, *args), threads)
+            bad = int(np.count_nonzero(self._status))
         if owner is not None:
             owner.t = float(self.t[0])
         if self._field is not None and self._field.raised[0]:
@@ -361,8 +393,8 @@ class BatchSystem:
         if self._owner is not None:
             return (BatchSystem.over, (self._owner,))
         state = self.__dict__.copy()
-        state.pop("_record", None)
-        state.pop("_specs", None)
+        state.pop("_arrays", None)
+        state.pop("_modules", None)
         return (_restore_batch, (state,))
 
     def __repr__(self) -> str:
@@ -386,4 +418,4 @@ def _restore_batch(state: dict[str, object]) -> BatchSystem:
     return batch
 
 
-__all__ = ["FIXED_STEP_METHODS", "PARALLEL_THRESHOLD", "BatchSystem"]
+__all__ = ["FIXED_STEP_METHODS", "PARALLEL_MIN_SECONDS", "BatchSystem"]

@@ -39,7 +39,6 @@ from .kernels.layout import (
     STEP_LIMIT,
     STEP_UNDERFLOW,
 )
-from .kernels.record import Scene
 from .kernels.specialise import Spec, kernels
 from .plane import Plane
 from .scene import PackedScene
@@ -211,7 +210,7 @@ class ParticleSystem:
         self._field: ForceField | None = None
         self._scene: PackedScene | None = None
         self._args: tuple = ()
-        self._specs: dict[int, Spec] = {}  # the scene's composition, by integrator code
+        self._modules: dict[int, types.ModuleType] = {}  # its kernels, by integrator code
         self._h_adaptive = 0.0  # rk45's next step, carried between calls
         self.last_run_stats: dict[str, int] = {}
 
@@ -265,8 +264,15 @@ class ParticleSystem:
             work, fxv = scene.work()
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
-            self._record = Scene(*self._args)
-            self._specs = {}
+            # the same scene as a batch of one copy (views): fixed steps take the batch kernel,
+            # so a process that steps systems and batches of one scene compiles one kernel
+            self._one_args = (scene.field, scene.pp[None], scene.g[None], scene.flags,
+                              self._control[None], scene.sp_ij, scene.sp_par[None],
+                              scene.vort[None], scene.planes[None], work[None], fxv[None])
+            self._one_state = (np.array([[0, 1]], dtype=np.int64), np.zeros(1, dtype=np.int64),
+                               self._Y[None], np.zeros(1), np.zeros(1, dtype=np.int64),
+                               np.zeros(1, dtype=np.int64))
+            self._modules = {}
             blocked = scene.field == 0 and scene.vort.shape[0] == 0
             self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
         return self._scene
@@ -435,8 +441,7 @@ class ParticleSystem:
         dy = np.empty(self.state_dim)
         shape = (self.n, 2, self.dim)
         Y = yy.reshape(shape)
-        no_list = np.empty(0)  # nc = -1: every particle's contacts are tested
-        self._kernels(M_EULER).deriv(tt, Y, Y, dy.reshape(shape), 0.0, no_list, -1, self._record)
+        self._kernels(M_EULER).deriv_all(tt, Y, dy.reshape(shape), *self._args)
         if self._field is not None:
             self._check_field(tt, Y)
         with np.errstate(over="ignore", invalid="ignore"):  # inf + -inf is no warning here
@@ -543,11 +548,15 @@ class ParticleSystem:
             self.packed()
         if use_streamed(code, self._Y.size):
             status, done = self._kernels(code).advance_streamed(self._Y, self.t, dt, nsteps,
-                                                                self._record, self.max_abs,
-                                                                self._schedule)
+                                                                self.max_abs, self._schedule,
+                                                                *self._args)
         else:
-            status, done = self._kernels(code).advance(self._Y, self.t, dt, nsteps, self._record,
-                                                       self.max_abs)
+            chunk, taken, Y, t, status_one, done_one = self._one_state
+            taken[0] = 0
+            t[0] = self.t
+            self._kernels(code).advance_batch(chunk, taken, 0, Y, t, dt, nsteps, self.max_abs,
+                                              status_one, done_one, *self._one_args)
+            status, done = status_one[0], int(done_one[0])
         self.t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
@@ -557,12 +566,12 @@ class ParticleSystem:
     def _kernels(self, code: int) -> types.ModuleType:
         """The kernels compiled for this scene's composition and integrator ``code``
         (``sim.kernels.specialise``): its forces are fixed once it is packed."""
-        spec = self._specs.get(code)
-        if spec is None:
+        module = self._modules.get(code)
+        if module is None:
             scene = self.packed()
-            spec = self._specs[code] = Spec.of(code, self.dim, scene.sp_ij.shape[0],
-                                               scene.planes.shape[0])
-        return kernels(spec)
+            module = self._modules[code] = kernels(Spec.of(code, self.dim, scene.sp_ij.shape[0],
+                                                           scene.planes.shape[0]))
+        return module
 
     def _check_field(self, t: float, Y: np.ndarray, dt: float = 0.0) -> None:
         """Raise ``ForceFieldError`` if the user field's function raised during the last call
@@ -582,8 +591,8 @@ class ParticleSystem:
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
         status, t, h_next = self._kernels(M_RK45).advance_adaptive(
-            self._Y, self.t, t_end, h, dt, rtol, atol, self._record, self.max_abs, stats,
-            int(max_steps))
+            self._Y, self.t, t_end, h, dt, rtol, atol, self.max_abs, stats, int(max_steps),
+            *self._args)
         self.t = t
         self._h_adaptive = h_next if status == 0 else 0.0  # after a failure: start afresh
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
@@ -635,7 +644,8 @@ class ParticleSystem:
         ``_y`` and the kernels' argument tuple shares the control and scene arrays, links a
         plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
         state = self.__dict__.copy()
-        for derived in ("_Y", "_scene", "_args", "_schedule"):
+        for derived in ("_Y", "_scene", "_args", "_schedule", "_one_args", "_one_state",
+                        "_modules"):
             state.pop(derived, None)
         state["_y"] = np.array(self._y)
         state["_control"] = np.array(self._control)
@@ -648,6 +658,7 @@ class ParticleSystem:
         self._Y = self._y.reshape(self.n, 2, self.dim)
         self._scene = None  # packed again from the forces and planes on first use
         self._args = ()
+        self._modules = {}
 
     def __repr__(self) -> str:
         names = ", ".join(type(f).__name__ for f in self._forces)

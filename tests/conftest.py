@@ -7,7 +7,6 @@ import pytest
 
 import sim
 from sim.kernels import specialise
-from sim.kernels.record import Scene
 from sim.system import METHOD_CODES
 
 # the explicit fixed-step integrators and the global order of accuracy each must show
@@ -27,7 +26,13 @@ def flat_advance(ps: sim.ParticleSystem, dt: float, nsteps: int, method: str
     """``nsteps`` steps of ``dt`` of ``method`` with the flat (not streamed) kernels compiled for
     ``ps``'s scene, however large it is, from ``ps``'s state at t = 0: (status, steps done)."""
     kern = ps._kernels(METHOD_CODES[method])
-    return kern.advance(ps.state_view, 0.0, dt, nsteps, Scene(*ps.kernel_args), ps.max_abs)
+    status, done = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = ps.kernel_args
+    kern.advance_batch(np.array([[0, 1]]), np.zeros(1, dtype=np.int64), 0, ps.state_view[None],
+                       np.zeros(1), dt, nsteps, ps.max_abs, status, done, field, pp[None],
+                       g[None], flags, ctrl[None], sp_ij, sp_par[None], vort[None],
+                       planes[None], work[None], fxv[None])
+    return int(status[0]), int(done[0])
 
 
 def compiled_kernels() -> int:
@@ -35,8 +40,7 @@ def compiled_kernels() -> int:
     kernel of ``sim.kernels.specialise``'s modules)."""
     return sum(len(getattr(module, name).signatures)
                for module in list(specialise._MODULES.values())
-               for name in ("advance", "advance_batch", "advance_streamed", "advance_adaptive",
-                            "deriv"))
+               for name in ("advance_batch", "advance_streamed", "advance_adaptive", "deriv"))
 
 
 @pytest.fixture

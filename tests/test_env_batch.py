@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
 
 import sim
 from sim.batch import FIXED_STEP_METHODS, BatchSystem
 from sim.kernels.layout import PP_DRAG, SP_KS
+from sim.threads import available_cores
 
 
 def chain(n: int = 6, ks: float = 200.0) -> sim.ParticleSystem:
@@ -21,7 +21,7 @@ def chain(n: int = 6, ks: float = 200.0) -> sim.ParticleSystem:
     return ps
 
 
-def randomised(B: int, seed: int = 0, **kw: int) -> BatchSystem:
+def randomised(B: int, seed: int = 0, **kw: int | None) -> BatchSystem:
     rng = np.random.default_rng(seed)
     bs = BatchSystem(chain(), B, **kw)
     bs.Y[:, :, 1] = rng.normal(size=bs.Y[:, :, 1].shape)
@@ -53,23 +53,41 @@ def test_batch_equals_single_systems(method: str) -> None:
 
 def test_parallel_serial_and_thread_count_agree() -> None:
     runs = []
-    for kw in ({"parallel_threshold": 10**9}, {"parallel_threshold": 1, "threads": 2},
-               {"parallel_threshold": 1, "threads": 7}):
-        bs = randomised(37, **kw)
+    for threads in (1, 2, 3, 7, 37, 64, None):
+        bs = randomised(37, num_threads=threads)
         for _ in range(4):
             bs.advance(0.002, 5, "rk4")
-        runs.append(bs.Y.copy())
-    old = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        bs = randomised(37, parallel_threshold=1, threads=3)
-        for _ in range(4):
-            bs.advance(0.002, 5, "rk4")
-        runs.append(bs.Y.copy())
-    finally:
-        numba.set_num_threads(old)
+        runs.append((bs.Y.copy(), bs.t.copy(), bs.status, bs.steps_done))
     for other in runs[1:]:
-        assert np.array_equal(runs[0], other)
+        for a, b in zip(runs[0], other, strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_a_diverging_copy_is_reported_the_same_on_any_thread_count() -> None:
+    results = []
+    for threads in (1, 2, 5):
+        bs = randomised(11, num_threads=threads)
+        bs.sp_par[3, SP_KS] *= 1e6  # copy 3 only: stiff far beyond rk4's stable step
+        diverged = bs.advance(0.002, 20, "rk4")
+        results.append((diverged, bs.Y.copy(), bs.t.copy()))
+        assert diverged.tolist() == [b == 3 for b in range(11)]
+    for other in results[1:]:
+        for a, b in zip(results[0], other, strict=True):
+            assert np.array_equal(a, b)
+
+
+def test_automatic_threads_start_serial_and_take_more_once_a_step_costs_enough() -> None:
+    from sim.batch import PARALLEL_MIN_SECONDS
+
+    bs = randomised(8)
+    assert bs.num_threads is None and bs.threads_for(5) == 1  # nothing measured yet
+    bs.advance(0.002, 5, "rk4")  # compiles or loads: not a measurement
+    assert bs.threads_for(5) == 1
+    bs.advance(0.002, 5, "rk4")
+    assert bs._serial_cost > 0.0
+    steps = int(PARALLEL_MIN_SECONDS / (bs._serial_cost * bs.num)) + 1
+    assert bs.threads_for(steps) == min(available_cores(), bs.num)
+    assert BatchSystem(chain(), 3, num_threads=8).threads_for(1) == 3  # one copy per thread
 
 
 def test_copy_position_does_not_matter() -> None:
@@ -119,10 +137,10 @@ def test_bad_arguments() -> None:
         BatchSystem(chain(), 2).advance(-1.0)
 
 
-def test_serial_batches_leave_other_openmp_users_thread_count_alone() -> None:
-    """Reading numba's thread count starts its OpenMP pool, which resets the thread count torch
-    shares; a vector env whose batches run serially must not do that (a fresh process, since
-    this one's pool may have started already)."""
+def test_batches_leave_other_openmp_users_thread_count_alone() -> None:
+    """Starting numba's OpenMP pool resets the thread count torch shares; batches on one thread
+    or several (Python threads, ``sim.threads``) must not start it (a fresh process, since this
+    one's pool may have started already)."""
     import subprocess
     import sys
     code = (
@@ -130,7 +148,7 @@ def test_serial_batches_leave_other_openmp_users_thread_count_alone() -> None:
         "import gymnasium as gym, numpy as np, particle_env\n"
         "assert torch.get_num_threads() == 1  # a training script reads it: torch's pool is up\n"
         "envs = gym.make_vec('particle_env/ChainReach-v0', num_envs=4,\n"
-        "                    vectorization_mode='vector_entry_point')\n"
+        "                    vectorization_mode='vector_entry_point', num_threads=2)\n"
         "print(torch.get_num_threads())\n"
         "envs.reset(seed=0)\n"
         "envs.step(np.zeros(envs.action_space.shape, dtype=np.float32))\n"

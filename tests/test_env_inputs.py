@@ -355,10 +355,9 @@ VEC_CASES: list[tuple[dict[str, Any], str, str]] = [
 
 # refused before too (by sim.batch.BatchSystem): guards that the messages stay as good
 GUARD_VEC_CASES: list[tuple[dict[str, Any], str, str]] = [
-    ({"threads": 0}, "threads", r"an integer >= 1"),
-    ({"threads": 2.0}, "threads", r"an integer >= 1"),
-    ({"parallel_threshold": 0}, "parallel_threshold", r"an integer >= 1"),
-    ({"parallel_threshold": 1.5}, "parallel_threshold", r"an integer >= 1"),
+    ({"num_threads": 0}, "num_threads", r"an integer >= 1"),
+    ({"num_threads": 2.0}, "num_threads", r"an integer >= 1"),
+    ({"num_threads": True}, "num_threads", r"an integer >= 1"),
 ]
 
 
@@ -386,9 +385,9 @@ def test_already_refused_vector_env_argument_still_names_parameter_and_range(
 
 def test_vector_env_integer_arguments_of_numpy_types_are_taken() -> None:
     venv = gym.make_vec(CHAIN, num_envs=np.int64(3), vectorization_mode="vector_entry_point",
-                        max_episode_steps=np.int32(5), threads=np.int64(1),
-                        parallel_threshold=np.int64(8))
+                        max_episode_steps=np.int32(5), num_threads=np.int64(2))
     assert venv.unwrapped.num_envs == 3 and venv.unwrapped.max_episode_steps == 5
+    assert venv.unwrapped.batch.num_threads == 2 and type(venv.unwrapped.batch.num_threads) is int
     venv.reset(seed=0)
     for _ in range(5):
         _, _, _, truncated, _ = venv.step(np.zeros((3, 2)))

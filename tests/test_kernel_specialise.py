@@ -14,6 +14,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,9 +38,9 @@ print(json.dumps({
     "specs": [list(spec) for spec, _ in mods],
     "files": sorted(os.listdir(specialise.generated_dir())),
     "compiled": {spec.name: {name: len(getattr(m, name).signatures) for name in
-                 ("advance", "advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
+                 ("advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
                  for spec, m in mods},
-    "hits": sum(sum(m.advance.stats.cache_hits.values()) for _, m in mods),
+    "hits": sum(sum(m.advance_batch.stats.cache_hits.values()) for _, m in mods),
     "y": ps.get_state().tolist(),
 }))
 """
@@ -57,8 +58,7 @@ def test_a_scene_compiles_only_its_own_composition_and_a_later_process_loads_it(
     cold = _probe(tmp_path)
     assert cold["specs"] == [list(Spec(M_RK4, 2, derivative.NO_SPRINGS, True))]
     assert cold["files"] == ["derivative_2d_planes_listed.py", "rk4_2d_planes.py"]
-    assert cold["compiled"] == {"rk4_2d_planes": {"advance": 1, "advance_batch": 0,
-                                                  "advance_streamed": 0,
+    assert cold["compiled"] == {"rk4_2d_planes": {"advance_batch": 1, "advance_streamed": 0,
                                                   "advance_adaptive": 0, "deriv": 1}}
     folder = next(tmp_path.glob("sim-specialised/*"))
     stamps = {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")}
@@ -77,7 +77,7 @@ def test_a_copy_sets_the_constants_of_its_composition_and_nothing_else(method: i
     text = spec.source()
     block = text[text.index("# SPEC BEGIN"):text.index("# SPEC END")]
     assert f"DIM = {dim}\n" in block and "PLANES = True\n" in block
-    assert "import contacts_of, deriv, deriv_again" in block
+    assert "import (contacts_of, deriv, deriv_again, deriv_all)" in block
     assert specialise._module_name(spec.derivative_name) in block
     # the rest of the file is the template's, unchanged
     template = specialise._TEMPLATES["steps"]
@@ -103,9 +103,9 @@ def test_methods_that_handle_contacts_alike_share_a_derivative() -> None:
            sim.Plane([0.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     for method in ("midpoint", "rk4", "verlet", "rk45"):
         ps.run(0.01, 1e-3, method)
-    names = {spec.derivative_name for spec in ps._specs.values()}
-    assert names == {"derivative_3d_springs1_planes_listed"}
-    assert len({id(specialise.kernels(spec).deriv) for spec in ps._specs.values()}) == 1
+    derivs = {module.deriv for module in ps._modules.values()}
+    assert len(ps._modules) == 4 and len(derivs) == 1
+    assert derivs.pop().py_func.__module__.endswith("derivative_3d_springs1_planes_listed")
 
 
 def test_a_generated_file_is_written_once_and_replaced_only_if_it_differs(
@@ -130,3 +130,43 @@ def test_generated_files_follow_numba_cache_dir(tmp_path: Path,
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert specialise.generated_dir() == (tmp_path / "xdg" / "particle-sim" / "specialised"
                                           / specialise.DIGEST)
+
+
+def test_a_new_version_deletes_folders_of_versions_unused_for_a_month(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    base = tmp_path / "sim-specialised"
+    old, recent = base / "0000000000000000", base / "1111111111111111"
+    for folder in (old, recent):
+        folder.mkdir(parents=True)
+        (folder / "rk4_2d.py").write_text("")
+    month_ago = time.time() - specialise.STALE_SECONDS - 60
+    os.utime(old, (month_ago, month_ago))
+    assert specialise.generated_dir() == base / specialise.DIGEST
+    assert not old.exists() and recent.exists()
+
+
+def _pushes_with_time(t: float, x: np.ndarray, v: np.ndarray, f: np.ndarray) -> None:
+    """f = t (N) along x on every particle."""
+    for i in range(x.shape[0]):
+        f[i, 0] += t
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_a_force_that_depends_on_time_sees_each_system_s_own_time(method: str) -> None:
+    """A system or a batch copy at t0 steps with the field at t0 (and, for RK4, at the stage
+    times), not at 0: one step of h from t0 under f = t on a unit mass gives
+    v = h t0 (Euler) or h t0 + h^2 / 2 (RK4, exact for a linear force in t)."""
+    h, t0 = 0.125, 5.0
+    ps = sim.ParticleSystem(np.zeros((1, 2)), t=t0).add(sim.ForceField(_pushes_with_time))
+    ps.step(h, method)
+    want = h * t0 + (0.5 * h * h if method == "rk4" else 0.0)
+    assert ps.v[0, 0] == pytest.approx(want, rel=1e-15) and ps.t == t0 + h
+    batch = sim.BatchSystem(sim.ParticleSystem(np.zeros((1, 2))).add(
+        sim.ForceField(_pushes_with_time)), 3)
+    for b in range(3):
+        batch.reset_copy(b, np.zeros((1, 2)), np.zeros((1, 2)), t=t0 * b)
+    batch.advance(h, 1, method)
+    for b in range(3):
+        extra = 0.5 * h * h if method == "rk4" else 0.0
+        assert batch.v[b, 0, 0] == pytest.approx(h * t0 * b + extra, rel=1e-15, abs=1e-300)

@@ -415,8 +415,8 @@ def test_batch_refuses_bad_arguments_and_changes_nothing(batch: BatchSystem, cas
 
 @pytest.mark.parametrize("kwargs, pattern", [
     ({"num": 2.5}, r"\bnum\b"), ({"num": 0}, r"\bnum\b"), ({"num": True}, r"\bnum\b"),
-    ({"num": 2, "threads": 0}, r"\bthreads\b"),
-    ({"num": 2, "parallel_threshold": 1.5}, r"\bparallel_threshold\b"),
+    ({"num": 2, "num_threads": 0}, r"\bnum_threads\b"),
+    ({"num": 2, "num_threads": 1.5}, r"\bnum_threads\b"),
 ])
 def test_batch_constructor_refuses_bad_counts(kwargs: dict[str, object], pattern: str) -> None:
     with pytest.raises(ValueError, match=pattern):

@@ -199,7 +199,7 @@ def test_blocked_steps_equal_flat_steps_and_one_block_bitwise(d: int, method: st
     assert status == 0
     sched = stage_schedule(n, one.packed().sp_ij, blocked=False)
     status, _ = one._kernels(METHOD_CODES[method]).advance_streamed(
-        one.state_view, 0.0, 1e-3, 20, Scene(*one.kernel_args), one.max_abs, sched)
+        one.state_view, 0.0, 1e-3, 20, one.max_abs, sched, *one.kernel_args)
     assert status == 0
     assert stage_schedule(n, blocked.packed().sp_ij).shape[0] > 10
     for other in (flat, one):

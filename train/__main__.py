@@ -208,6 +208,9 @@ def train(args: Args, overrides: dict[str, Any] | None = None,
               "torch_threads": args.threads}
     (run / "config.json").write_text(json.dumps(record, indent=2) + "\n")
 
+    # the envs step on Python threads over GIL-free kernels (sim.threads), never on numba's
+    # OpenMP pool, whose start would reset this (tests/test_env_batch.py checks it)
+    torch.set_num_threads(args.threads)
     kwargs = model_kwargs(cfg)
     gamma = kwargs.get("gamma", 0.99)
     norm = cfg["normalize"]
@@ -218,8 +221,6 @@ def train(args: Args, overrides: dict[str, Any] | None = None,
                         env_kwargs=cfg["env_kwargs"], normalize=norm, training=False)
     if isinstance(eval_env, VecNormalize):
         eval_env.norm_reward = False
-    # after the envs: one that steps on numba's OpenMP pool resets torch's thread count
-    torch.set_num_threads(args.threads)
 
     model = ALGOS[args.algo]("MlpPolicy", env, seed=args.seed, verbose=0, device="cpu",
                              **kwargs)

@@ -205,7 +205,6 @@ def evaluate(path: str | Path, episodes: int = 100, seed: int = EVAL_SEED,
         trained = load_rllib_policy(model_path)
     else:
         trained = load_policy(model_path, stats_path, env_id, env_kwargs, algo)
-    torch.set_num_threads(1)  # an env on numba's OpenMP pool would have reset it
     space = gym.make(env_id, **env_kwargs).action_space
     policies: dict[str, Policy] = {"trained": trained, "random": random_policy(space, seed)}
     scripted = CONTROLLERS.get(short_id(env_id))

@@ -13,7 +13,8 @@ and a copy per combination of them would multiply the kernels a process compiles
 integrators that call it (:mod:`sim.kernels.steps`) share one copy.
 
 ``deriv(t, Y, Yc, D, h, lst, nc, sc)`` writes dY/dt at the state ``Y`` ``(n, 2, d)`` into
-``D``, for the scene record ``sc`` (:class:`sim.kernels.record.Scene`).
+``D``, for the scene record ``sc`` (:class:`sim.kernels.record.Scene`); ``deriv_all(t, Y, D,
+*scene)`` is the same with every contact tested, for a caller in Python.
 """
 
 import numpy as np
@@ -32,6 +33,7 @@ from .forces import (
 from .integrate import gather_particle
 from .jit import inline_kernel, kernel
 from .layout import PP_DRAG, PP_M, PP_MINV
+from .record import Scene
 
 #: values of ``SPRINGS``: none; fewer than ``sim.kernels.forces.CALL_MIN`` (added inline, one
 #: by one); more (``add_spring_range``: chains' runs vectorised)
@@ -91,6 +93,13 @@ def deriv(t, Y, Yc, D, h, lst, nc, sc):
         return
     for i in range(Y.shape[0]):
         gather_particle(pp, Y, f, D, i, DIM)
+
+
+@kernel
+def deriv_all(t, Y, D, *scene):
+    """``deriv`` at ``Y`` with every particle's contacts tested and friction uncapped, for a
+    caller in Python (``ParticleSystem.deriv``); the arrays of ``Scene`` one by one."""
+    deriv(t, Y, Y, D, 0.0, D[0, 0], np.int64(-1), Scene(*scene))
 
 
 @kernel

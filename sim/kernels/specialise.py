@@ -21,8 +21,10 @@ from __future__ import annotations
 import importlib.util
 import os
 import re
+import shutil
 import sys
 import tempfile
+import time
 import types
 from pathlib import Path
 from typing import NamedTuple
@@ -107,7 +109,8 @@ class Spec(NamedTuple):
     def source(self) -> str:
         """The integrator template's source with this composition's constants."""
         return _with_spec(_TEMPLATES["steps"], [
-            f"from {_module_name(self.derivative_name)} import contacts_of, deriv, deriv_again",
+            f"from {_module_name(self.derivative_name)} import (contacts_of, deriv, deriv_again,"
+            " deriv_all)",
             "",
             f"METHOD = {METHOD_CONSTANTS[self.method]}",
             f"DIM = {self.dim}",
@@ -145,7 +148,8 @@ def _module_name(name: str) -> str:
 
 
 def generated_dir() -> Path:
-    """The folder of this version's generated kernel sources (created if missing)."""
+    """The folder of this version's generated kernel sources (created if missing, and marked
+    used: see ``_prune``)."""
     candidates = []
     if os.environ.get("NUMBA_CACHE_DIR"):
         candidates.append(Path(os.environ["NUMBA_CACHE_DIR"]) / "sim-specialised")
@@ -155,13 +159,33 @@ def generated_dir() -> Path:
     for base in candidates:
         folder = base / DIGEST
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            if not folder.is_dir():
+                folder.mkdir(parents=True, exist_ok=True)
+                _prune(base, keep=folder)
             if os.access(folder, os.W_OK):
+                os.utime(folder)
                 return folder
         except OSError:
             continue
     raise OSError(f"no writable folder for the compiled kernels among {candidates}; "
                   "set NUMBA_CACHE_DIR to one")
+
+
+#: a folder of another version's kernels unused this long is deleted when a new one is made
+STALE_SECONDS = 30 * 24 * 3600
+
+
+def _prune(base: Path, keep: Path) -> None:
+    """Delete the folders of other versions' kernels in ``base`` left untouched for
+    ``STALE_SECONDS`` (each holds its sources and, unless ``NUMBA_CACHE_DIR`` is set, numba's
+    cache of them)."""
+    cutoff = time.time() - STALE_SECONDS
+    for folder in base.iterdir():
+        try:
+            if folder != keep and folder.is_dir() and folder.stat().st_mtime < cutoff:
+                shutil.rmtree(folder, ignore_errors=True)
+        except OSError:
+            continue
 
 
 def _load(name: str, source: str) -> types.ModuleType:

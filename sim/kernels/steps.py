@@ -9,20 +9,24 @@ of the derivative and the flat loops of :mod:`sim.kernels.integrate` (or, for la
 stage passes of :mod:`sim.kernels.fused`). This file itself is the copy of a 3-D ``rk4`` scene
 with planes.
 
-The kernels take the state ``Y`` ``(n, 2, d)`` and the scene record ``sc``
-(:class:`sim.kernels.record.Scene`):
+The kernels take the state ``Y`` ``(n, 2, d)`` and the scene (:class:`sim.kernels.record.Scene`):
 
-- ``advance(Y, t0, dt, nsteps, sc, max_abs)`` -> ``(status, steps done)``: ``nsteps`` fixed
-  steps of ``dt`` seconds from time ``t0`` (not for ``rk45``).
-- ``advance_streamed(Y, t0, dt, nsteps, sc, max_abs, sched)``: the same for an explicit method
-  on a scene too large for a core's cache, block by block (``sched``: ``stage_schedule``).
-- ``advance_batch(Y, t0, dt, nsteps, sc, max_abs, status, done)`` and
-  ``advance_batch_parallel(..., nchunks)``: every copy of a ``BatchSystem`` (``Y``
-  ``(B, n, 2, d)``, ``t0`` ``(B,)`` advanced in place, ``sc`` the batch record); they return
-  the number of copies that diverged, each copy's status and steps done in ``status``, ``done``.
-- ``advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, sc, max_abs, stats, max_steps)``:
+- ``advance_batch(chunks, taken, home, Y, t0, dt, nsteps, max_abs, status, done, *scene)``:
+  ``nsteps`` fixed steps of ``dt`` seconds (not ``rk45``) of the chunks of copies of a batch
+  (``Y`` ``(B, n, 2, d)``, ``t0`` ``(B,)`` advanced in place, ``scene`` the batch's arrays) that
+  the call takes, on as many threads as call it; returns how many diverged, each copy's status
+  and steps done in ``status``, ``done``. A ``ParticleSystem``
+  steps as a batch of one copy (views of its arrays): one kernel serves both.
+- ``advance_streamed(Y, t0, dt, nsteps, max_abs, sched, *scene)`` -> ``(status, steps done)``:
+  the same for one scene too large for a core's cache and an explicit method, block by block
+  (``sched``: ``stage_schedule``).
+- ``advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, *scene)``:
   ``rk45`` with error control.
 - ``deriv``: the derivative, re-exported.
+
+``*scene`` is the scene's arrays in the order of ``Scene``'s fields (``ParticleSystem.
+kernel_args``): numba unboxes arrays passed one by one faster than a NamedTuple of them, and
+the kernels build the record inside.
 
 Status codes are those of :mod:`sim.kernels.layout` (``OK``, ``DIVERGED``, ...). On divergence a
 kernel leaves the last finite state in ``Y`` and counts only the steps completed.
@@ -31,7 +35,7 @@ kernel leaves the last finite state in ``Y`` and counts only the steps completed
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .adaptive import (
     A21,
@@ -61,6 +65,7 @@ from .adaptive import (
     dp_combine,
     dp_error_norm,
 )
+from .atomic import take
 from .contact import collide_2d, collide_3d, list_contacts
 from .forces import (
     fixed_force,
@@ -110,7 +115,7 @@ from .record import Scene
 
 # isort: split
 # SPEC BEGIN
-from .derivative import contacts_of, deriv, deriv_again  # a copy imports its derivative's
+from .derivative import contacts_of, deriv, deriv_again, deriv_all  # a copy imports its own
 
 METHOD = M_RK4
 DIM = 3
@@ -212,12 +217,6 @@ def run_steps(Y, t0, dt, nsteps, sc, max_abs):
     return (OK if done == nsteps else DIVERGED), done
 
 
-@kernel
-def advance(Y, t0, dt, nsteps, sc, max_abs):
-    """``nsteps`` fixed steps of one scene; see ``run_steps``."""
-    return run_steps(Y, t0, dt, nsteps, sc, max_abs)
-
-
 # -- a batch of copies ---------------------------------------------------------------------------
 
 @inline_kernel
@@ -238,48 +237,45 @@ def advance_copies(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done):
         t0[b] += k * dt
 
 
-@inline_kernel
-def count_diverged(status):
+@njit(cache=True, nogil=True, _nrt=False, error_model="numpy")
+def advance_batch(chunks, taken, home, Y, t0, dt, nsteps, max_abs, status, done, *scene):
+    """The chunks of copies of a batch that this call takes; returns how many of its copies
+    diverged. Several threads may run it at once on the same arrays (it releases the GIL):
+    row ``t`` of ``chunks`` ``(T, K + 1)`` holds the bounds of thread ``t``'s own K chunks
+    (copies ``chunks[t, k]`` to ``chunks[t, k + 1] - 1``), and ``taken[t]`` counts those taken
+    (``atomic.take``). A call takes the chunks of row ``home`` first, then those left in the
+    other rows: each thread steps the same copies from one call to the next while it keeps
+    up (their data stays in its core's cache), and none waits for one that fell behind. One
+    thread with one chunk ``[[0, B]]`` steps the whole batch."""
+    sc = Scene(*scene)
     bad = 0
-    for b in range(status.shape[0]):
-        if status[b] != 0:
-            bad += 1
+    rows, cols = chunks.shape
+    for r in range(rows):
+        t = (home + r) % rows
+        counter = taken[t:t + 1]
+        c = take(counter)
+        while c < cols - 1:
+            lo = chunks[t, c]
+            hi = chunks[t, c + 1]
+            advance_copies(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done)
+            for b in range(lo, hi):
+                if status[b] != 0:
+                    bad += 1
+            c = take(counter)
     return bad
-
-
-@kernel
-def advance_batch(Y, t0, dt, nsteps, sc, max_abs, status, done):
-    """Every copy, one after the other; returns the number that diverged."""
-    advance_copies(0, Y.shape[0], Y, t0, dt, nsteps, sc, max_abs, status, done)
-    return count_diverged(status)
-
-
-@kernel
-def _advance_chunk(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done):
-    advance_copies(lo, hi, Y, t0, dt, nsteps, sc, max_abs, status, done)
-
-
-@njit(cache=True, parallel=True, _nrt=False, error_model="numpy")
-def advance_batch_parallel(Y, t0, dt, nsteps, sc, max_abs, status, done, nchunks):
-    """``advance_batch`` with the copies split into ``nchunks`` contiguous chunks that run on
-    numba's thread pool."""
-    B = Y.shape[0]
-    for c in prange(nchunks):
-        _advance_chunk((c * B) // nchunks, ((c + 1) * B) // nchunks, Y, t0, dt, nsteps, sc,
-                       max_abs, status, done)
-    return count_diverged(status)
 
 
 # -- adaptive Dormand-Prince 5(4) ----------------------------------------------------------------
 
 @kernel
-def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, sc, max_abs, stats, max_steps):
+def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, *scene):
     """From ``t0`` to ``t_end`` starting with step ``h``: (status, t reached, next h), with the
     error control of :mod:`sim.kernels.adaptive`. ``stats`` (int64, 3) accumulates accepted
     steps, rejected steps and derivative evaluations; after ``max_steps`` attempted steps it
     stops with ``STEP_LIMIT``. On divergence, step-size underflow or the step limit ``Y``
     holds the last accepted state. Collisions apply at accepted step boundaries, after which
     the FSAL derivative is evaluated again (the collision changed the state)."""
+    sc = Scene(*scene)
     work = sc.work
     size = Y.size
     y = Y.reshape(size)
@@ -439,9 +435,10 @@ def step_streamed(t, h, S, N, sc, max_abs, sched):
 
 
 @kernel
-def advance_streamed(Y, t0, dt, nsteps, sc, max_abs, sched):
+def advance_streamed(Y, t0, dt, nsteps, max_abs, sched, *scene):
     """``advance`` with streamed steps (explicit methods only): bitwise the same result, faster
     once a scene's scratch states outgrow the cache (``sim.kernels.fused.use_streamed``)."""
+    sc = Scene(*scene)
     size = Y.size
     B = sc.work[W_Y0]
     in_b = False  # whether the current state is in B
@@ -456,3 +453,6 @@ def advance_streamed(Y, t0, dt, nsteps, sc, max_abs, sched):
     if in_b:
         copy_flat(Y.reshape(size), B.reshape(size))
     return OK, nsteps
+
+
+__all__ = ["advance_adaptive", "advance_batch", "advance_streamed", "deriv", "deriv_all"]
