@@ -120,6 +120,8 @@ def _particle_rows(indices: ArrayLike | np.ndarray, x: ArrayLike | None, v: Arra
 
 def _is_one(substeps: object) -> bool:
     """``substeps`` is the integer 1 (the default), not ``True`` or ``1.0``."""
+    if type(substeps) is int:  # the common case, without the slower abstract-class checks
+        return substeps == 1
     return substeps == 1 and isinstance(substeps, numbers.Integral) \
         and not isinstance(substeps, (bool, np.bool_))
 
@@ -134,6 +136,8 @@ def _check_method_args(method: str, code: int, substeps: int | str, rtol: float 
                              f"chooses its own steps (set rtol and atol), got substeps="
                              f"{substeps!r}")
         return
+    if rtol is None and atol is None and max_steps is None:
+        return  # the common case, first: this runs at every step() call
     given = [name for name, value in (("rtol", rtol), ("atol", atol), ("max_steps", max_steps))
              if value is not None]
     if given:
@@ -264,14 +268,8 @@ class ParticleSystem:
             work, fxv = scene.work()
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
-            # the same scene as a batch of one copy (views): fixed steps take the batch kernel,
-            # so a process that steps systems and batches of one scene compiles one kernel
-            self._one_args = (scene.field, scene.pp[None], scene.g[None], scene.flags,
-                              self._control[None], scene.sp_ij, scene.sp_par[None],
-                              scene.vort[None], scene.planes[None], work[None], fxv[None])
-            self._one_state = (np.array([[0, 1]], dtype=np.int64), np.zeros(1, dtype=np.int64),
-                               self._Y[None], np.zeros(1), np.zeros(1, dtype=np.int64),
-                               np.zeros(1, dtype=np.int64))
+            # scratch of the fixed-step kernel, which steps the scene as a batch of one copy
+            self._ints, self._ts = np.zeros(5, dtype=np.int64), np.zeros(1)
             self._modules = {}
             blocked = scene.field == 0 and scene.vort.shape[0] == 0
             self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
@@ -551,12 +549,8 @@ class ParticleSystem:
                                                                 self.max_abs, self._schedule,
                                                                 *self._args)
         else:
-            chunk, taken, Y, t, status_one, done_one = self._one_state
-            taken[0] = 0
-            t[0] = self.t
-            self._kernels(code).advance_batch(chunk, taken, 0, Y, t, dt, nsteps, self.max_abs,
-                                              status_one, done_one, *self._one_args)
-            status, done = status_one[0], int(done_one[0])
+            status, done = self._kernels(code).advance(self._Y, self.t, dt, nsteps, self.max_abs,
+                                                       self._ints, self._ts, *self._args)
         self.t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
@@ -644,8 +638,7 @@ class ParticleSystem:
         ``_y`` and the kernels' argument tuple shares the control and scene arrays, links a
         plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
         state = self.__dict__.copy()
-        for derived in ("_Y", "_scene", "_args", "_schedule", "_one_args", "_one_state",
-                        "_modules"):
+        for derived in ("_Y", "_scene", "_args", "_schedule", "_ints", "_ts", "_modules"):
             state.pop(derived, None)
         state["_y"] = np.array(self._y)
         state["_control"] = np.array(self._control)
