@@ -43,6 +43,8 @@ from .threads import available_cores, pool
 #: takes several threads: waking the workers and handing out chunks costs ~20-50 us on this
 #: 2-core machine, so a cheaper advance stays on the calling thread
 PARALLEL_MIN_SECONDS = 150e-6
+#: the cores this process may run on, read once (``sim.threads.available_cores``)
+CORES = available_cores()
 #: chunks per thread: small enough that a worker the OS is slow to schedule holds back little
 CHUNKS_PER_THREAD = 4
 
@@ -108,7 +110,7 @@ class BatchSystem:
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
         self._field = template._field
         self._owner: ParticleSystem | None = None
-        self.num_threads = num_threads
+        self._num_threads = num_threads
         self._serial_cost = 0.0  # least seconds per copy-step measured serially (automatic)
         self._status = np.zeros(num, dtype=np.int64)
         self._done = np.zeros(num, dtype=np.int64)
@@ -141,7 +143,7 @@ class BatchSystem:
         self._keep_alive = ps.packed().keep_alive
         self._field = ps._field
         self._owner = ps
-        self.num_threads = 1
+        self._num_threads = 1
         self._serial_cost = 0.0
         self._status = np.zeros(1, dtype=np.int64)
         self._done = np.zeros(1, dtype=np.int64)
@@ -158,15 +160,27 @@ class BatchSystem:
         # thread a single chunk of every copy
         self._whole = (np.array([[0, self.num]], dtype=np.int64), np.zeros(1, dtype=np.int64))
         self._chunks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._timed: set[int] = set()  # the integrator codes whose kernel has run here
+        self._one_thread = self.num == 1 or self._num_threads == 1
+
+    @property
+    def num_threads(self) -> int | None:
+        """The threads that step the copies (``None``: automatic); see the constructor."""
+        return self._num_threads
+
+    @num_threads.setter
+    def num_threads(self, value: int | None) -> None:
+        self._num_threads = None if value is None else ck.integer("num_threads", value, 1)
+        self._one_thread = self.num == 1 or self._num_threads == 1
 
     def threads_for(self, nsteps: int) -> int:
         """The threads an ``advance`` of ``nsteps`` steps would take now."""
-        if self.num_threads is not None:
-            return min(self.num_threads, self.num)
+        if self._num_threads is not None:
+            return min(self._num_threads, self.num)
         work = self._serial_cost * self.num * nsteps
         if work < PARALLEL_MIN_SECONDS:
             return 1
-        return min(available_cores(), self.num)
+        return min(CORES, self.num)
 
     def _kernels(self, code: int) -> types.ModuleType:
         """The kernels compiled for the scene's composition and integrator ``code``."""
@@ -342,19 +356,29 @@ class BatchSystem:
         if owner is not None:
             self.t[0] = owner.t
         step = self._kernels(code).advance_batch
+        if self._one_thread:  # the common case first: a single env, or a serial batch
+            whole, taken = self._whole
+            taken[0] = 0
+            bad = step(whole, taken, 0, self.Y, self.t, dt, nsteps, self.max_abs, self._status,
+                       self._done, *self._arrays)
+            return self._finish(bad)
         threads = self.threads_for(nsteps)
         args = (self.Y, self.t, dt, nsteps, self.max_abs, self._status, self._done,
                 *self._arrays)
         if threads == 1:
-            measure = self.num_threads is None and nsteps > 0 and bool(step.signatures)
             whole, taken = self._whole
             taken[0] = 0
-            start = time.perf_counter()
-            bad = step(whole, taken, 0, *args)
-            if measure:  # not a call that compiled or loaded the kernel
-                cost = (time.perf_counter() - start) / (self.num * nsteps)
-                known = self._serial_cost
-                self._serial_cost = cost if known == 0.0 else min(cost, known)
+            if nsteps == 0:
+                bad = step(whole, taken, 0, *args)
+            else:  # automatic: time it, unless this call compiles or loads the kernel
+                measure = code in self._timed
+                start = time.perf_counter()
+                bad = step(whole, taken, 0, *args)
+                if measure:
+                    cost = (time.perf_counter() - start) / (self.num * nsteps)
+                    known = self._serial_cost
+                    self._serial_cost = cost if known == 0.0 else min(cost, known)
+                self._timed.add(code)
         else:
             found = self._chunks.get(threads)
             if found is None:
@@ -366,6 +390,11 @@ class BatchSystem:
             # none is left
             pool(threads).run(lambda t: step(chunks, taken, t, *args), threads)
             bad = int(np.count_nonzero(self._status))
+        return self._finish(bad)
+
+    def _finish(self, bad: int) -> int:
+        """After an advance: the owner's time, a user field's error; returns ``bad``."""
+        owner = self._owner
         if owner is not None:
             owner.t = float(self.t[0])
         if self._field is not None and self._field.raised[0]:
