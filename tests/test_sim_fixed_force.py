@@ -92,7 +92,8 @@ def test_the_contacts_and_bounces_of_a_fixed_force_scene_are_those_of_a_summed_o
 
 
 @pytest.mark.parametrize("floor", [False, True])
-@pytest.mark.parametrize("method", ["midpoint", "rk4", "verlet"])
+@pytest.mark.parametrize("method", [pytest.param("midpoint", marks=pytest.mark.slow), "rk4",
+                                    pytest.param("verlet", marks=pytest.mark.slow)])
 def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: str,
                                                                         floor: bool) -> None:
     """The streamed kernels go in blocks: with the floor, the blocks of the first half of the

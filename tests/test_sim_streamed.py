@@ -41,8 +41,15 @@ def _assert_copies_equal(big: sim.ParticleSystem, small: sim.ParticleSystem, cop
     assert mismatched.size == 0, f"copies {mismatched[:5]} differ by {np.abs(got - want).max()}"
 
 
-@pytest.mark.parametrize("d", DIMS)
-@pytest.mark.parametrize("method", list(EXPLICIT_ORDERS))
+#: (method, d) cases of the default suite: every method in 3-D, two in 2-D; each case compiles
+#: a composition's flat and streamed kernels, so the rest run with ``-m slow``
+STREAMED_CASES = [
+    pytest.param(method, d, marks=() if d == 3 or method in ("rk4", "symplectic_euler")
+                 else pytest.mark.slow)
+    for d in DIMS for method in EXPLICIT_ORDERS]
+
+
+@pytest.mark.parametrize("method, d", STREAMED_CASES)
 def test_streamed_steps_equal_flat_steps_bitwise(d: int, method: str) -> None:
     small, big, copies = _small_and_big(d, seed=3)
     for ps in (small, big):
@@ -188,8 +195,7 @@ def _floor_chains(d: int, n: int, seed: int) -> sim.ParticleSystem:
     return ps
 
 
-@pytest.mark.parametrize("d", DIMS)
-@pytest.mark.parametrize("method", list(EXPLICIT_ORDERS))
+@pytest.mark.parametrize("method, d", STREAMED_CASES)
 def test_blocked_steps_equal_flat_steps_and_one_block_bitwise(d: int, method: str) -> None:
     n = FUSED_MIN_STATE // (2 * d) + 1000
     blocked, flat, one = (_floor_chains(d, n, seed=5) for _ in range(3))
