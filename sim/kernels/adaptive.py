@@ -5,6 +5,9 @@ in the RMS norm of err / (atol + rtol max(|y0|, |y1|)); a step is accepted when 
 the next step is h * clip(0.9 norm^(-1/5), 0.2, 5) (no growth right after a rejection), never
 longer than ``h_max``. Collisions are applied at accepted step boundaries (after which the FSAL
 derivative is re-evaluated, since the collision changed the state).
+
+This module holds the tableau and the two loops over the state; the stepping itself is
+``advance_adaptive`` in :mod:`sim.kernels.steps`, compiled per scene.
 """
 
 import math

@@ -1,6 +1,6 @@
 """The stage passes of explicit steps for scenes too large for a core's cache, block by block.
 
-The flat steps (``step`` in :mod:`sim.kernels.template`) store each stage's derivative
+The flat steps (``step`` in :mod:`sim.kernels.steps`) store each stage's derivative
 ``[v, f/m]`` and combine whole states in vectorised flat loops: fastest while a scene's scratch
 states fit in a core's cache. Past that memory traffic dominates, so the streamed steps
 (``step_streamed`` there) evaluate the same derivative
@@ -17,7 +17,7 @@ results are bitwise those of the flat kernels (the same operations in the same o
 the tests check.
 
 This module holds the passes and the schedule; the steps that call them, one method each, are
-compiled per scene from the template.
+compiled per scene from :mod:`sim.kernels.steps`.
 """
 
 import numpy as np
@@ -255,7 +255,7 @@ FUSED_MIN_STATE = 32_768
 
 
 def use_streamed(method: int, state_size: int) -> bool:
-    """Whether the streamed kernels (``advance_streamed`` of :mod:`sim.kernels.template`) are
+    """Whether the streamed kernels (``advance_streamed`` of :mod:`sim.kernels.steps`) are
     the faster ones for integrator code ``method`` on a state of ``state_size`` (= 2 n d)
     entries (plain Python, for the callers)."""
     return method != M_IMPLICIT_EULER and method != M_RK45 and state_size >= FUSED_MIN_STATE

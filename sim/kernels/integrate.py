@@ -1,4 +1,4 @@
-"""The loops the integrators of :mod:`sim.kernels.template` are composed of.
+"""The loops the integrators of :mod:`sim.kernels.steps` are composed of.
 
 The flat integrators store each stage's derivative ``[v, f/m]`` in a row of ``work`` and combine
 whole states in flat (1-D, vectorised) loops over views of ``(n, 2, d)`` states; the symplectic

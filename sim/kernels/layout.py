@@ -79,7 +79,7 @@ M_MIDPOINT = 2
 M_RK4 = 3
 M_VERLET = 4
 M_IMPLICIT_EULER = 5
-M_RK45 = 6  # adaptive: error control, see sim.kernels.template.advance_adaptive
+M_RK45 = 6  # adaptive: error control, see sim.kernels.steps.advance_adaptive
 
 # status codes returned by the advance kernels
 OK = 0
