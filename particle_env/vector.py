@@ -12,8 +12,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sim import BatchSystem
 from sim import validate as ck
-from sim.batch import BatchSystem
 
 from . import _kernels as kern
 from ._base import ParticleEnv, PhysicsDivergenceWarning

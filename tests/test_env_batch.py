@@ -156,3 +156,25 @@ def test_batches_leave_other_openmp_users_thread_count_alone() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split()[-2:] == ["1", "1"], out.stdout + out.stderr
+
+
+def test_the_chunk_pool_runs_every_chunk_once_and_raises_a_chunk_s_error_after_all_ran() -> None:
+    from sim.threads import ChunkPool
+
+    pool = ChunkPool(3)
+    seen: list[int] = []
+    pool.run(seen.append, 10)
+    assert sorted(seen) == list(range(10))
+
+    def fails_on_4(c: int) -> None:
+        seen.append(c)
+        if c == 4:
+            raise RuntimeError("chunk 4")
+
+    seen.clear()
+    with pytest.raises(RuntimeError, match="chunk 4"):
+        pool.run(fails_on_4, 8)
+    assert sorted(seen) == list(range(8))
+    seen.clear()
+    pool.run(seen.append, 2)  # the pool still works after an error
+    assert sorted(seen) == [0, 1]

@@ -98,18 +98,6 @@ def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
 
 
 @kernel
-def add_listed_contacts(pp, Y, Yc, planes, h, f, lst, lo, hi):
-    """``contact_force`` for the particles at places ``lo`` to ``hi - 1`` of the list ``lst``
-    (see ``list_contacts``)."""
-    if Y.shape[2] == 2:
-        for k in range(lo, hi):
-            contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 2)
-    else:
-        for k in range(lo, hi):
-            contact_force(pp, Y, Yc, planes, h, f, int(lst[k]), 3)
-
-
-@kernel
 def collide_2d(pp, Y, Y0, planes, f, h):
     """Collision response after a step of length ``h`` for every particle of a 2-D scene;
     ``Y0`` is the state at the start of the step and ``f`` the force (N) of the step's last

@@ -250,35 +250,27 @@ def _seg_add_add(F, g0, c0, g1, c1, a):
 
 
 @kernel
-def add_vortices(Y, vort, f):
-    """Vortex and tornado fields (the seed's approximation, softened on the axis).
+def add_vortices_2d(Y, vort, f):
+    """``add_vortex_fields`` for a 2-D scene (a kernel shared by every 2-D composition)."""
+    add_vortex_fields(Y, vort, f, 2)
+
+
+@kernel
+def add_vortices_3d(Y, vort, f):
+    """``add_vortex_fields`` for a 3-D scene."""
+    add_vortex_fields(Y, vort, f, 3)
+
+
+@inline_kernel
+def add_vortex_fields(Y, vort, f, d):
+    """Vortex and tornado fields (the seed's approximation, softened on the axis), ``d`` a
+    constant once inlined.
 
     With r the offset of x from the axis and R_c = sqrt(|r|^2 + core^2):
     f = magnitude (axis x r) / R_c^(tightness + 1) + pull axis / R_c.
     Far from the axis the swirl has strength magnitude / R^tightness; on the axis it is 0 and
     the pull is finite. In 2-D the axis is out of the plane and the pull does not apply.
     """
-    if f.shape[1] == 2:
-        add_vortex_fields(Y, vort, f, 2)
-    else:
-        add_vortex_fields(Y, vort, f, 3)
-
-
-@kernel
-def add_vortices_2d(Y, vort, f):
-    """``add_vortices`` for a 2-D scene."""
-    add_vortex_fields(Y, vort, f, 2)
-
-
-@kernel
-def add_vortices_3d(Y, vort, f):
-    """``add_vortices`` for a 3-D scene."""
-    add_vortex_fields(Y, vort, f, 3)
-
-
-@inline_kernel
-def add_vortex_fields(Y, vort, f, d):
-    """``add_vortices`` with ``d`` a constant once inlined."""
     n = f.shape[0]
     for k in range(vort.shape[0]):
         mag = vort[k, VX_MAG]
