@@ -12,8 +12,11 @@ stability region:
   undamped oscillator (lambda = ±i omega) explicit Euler and midpoint are unstable at every h; RK4
   needs h omega < 2.83; on pure damping Euler and midpoint need h gamma < 2, RK4 h gamma < 2.79.
 - symplectic_euler and verlet: h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped).
-- implicit_euler and rk45 have no step bound (backward Euler is unconditionally stable on this
-  model; rk45 picks its own steps).
+- yoshida4 (three Verlet steps of w1 h, w0 h, w1 h): the spectral radius of the product of the
+  three Verlet maps of the damped mode (as the kernel computes them: a velocity-dependent force
+  sees the predicted velocity) <= 1, found by bisection; h omega < 1.573 undamped.
+- implicit_euler, rk45 and dop853 have no step bound (backward Euler is unconditionally stable
+  on this model; the adaptive methods pick their own steps).
 
 Vortex, user and contact forces are not part of the model.
 """
@@ -21,6 +24,7 @@ Vortex, user and contact forces are not part of the model.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -35,7 +39,10 @@ SYMPLECTIC = ("symplectic_euler", "verlet")
 #: the estimate where the stable step lies below float64's range: the least positive double (0
 #: is kept for "unstable at every step", explicit Euler or midpoint on an undamped spring)
 TINY_DT = 5e-324
-UNBOUNDED = ("implicit_euler", "rk45")
+UNBOUNDED = ("implicit_euler", "rk45", "dop853")
+#: methods composed of Verlet steps: the fractions of the step each takes (sim.kernels.steps)
+_W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
+COMPOSED = {"yoshida4": (_W1, 1.0 - 2.0 * _W1, _W1)}
 
 BOUND_TEXT = {
     "euler": "|1 + h lambda| <= 1 (unstable on undamped springs at any dt)",
@@ -43,6 +50,8 @@ BOUND_TEXT = {
     "rk4": "|R4(h lambda)| <= 1 (h omega < 2.83 undamped)",
     "symplectic_euler": "h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped)",
     "verlet": "h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped)",
+    "yoshida4": "three Verlet maps of w h, w = 1.351, -1.702, 1.351, stable (h omega < 1.573 "
+                "undamped)",
 }
 
 
@@ -78,6 +87,27 @@ def _eigenvalues(omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     return (-g - root) * scale
 
 
+def _largest_stable(unstable: Callable[[np.ndarray], np.ndarray], shape: tuple[int, ...]
+                    ) -> np.ndarray:
+    """Per mode, the largest r in (0, 10] with ``unstable(r)`` False, by scan then bisection
+    (every region here is bounded, and stable from 0 up to its edge)."""
+    lo = np.zeros(shape)
+    hi = np.full(shape, 1e-6)
+    # grow hi until unstable (every explicit region is bounded) or give up at r = 10
+    for _ in range(60):
+        bad = unstable(hi)
+        if bad.all():
+            break
+        lo = np.where(bad, lo, hi)
+        hi = np.where(bad, hi, np.minimum(hi * 2.0, 10.0))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        bad = unstable(mid)
+        hi = np.where(bad, mid, hi)
+        lo = np.where(bad, lo, mid)
+    return lo
+
+
 def _poly_dt(coeffs: np.ndarray, lam: np.ndarray) -> np.ndarray:
     """Largest h with |R(h lambda)| <= 1 along each lambda, by scan then bisection."""
     out = np.full(lam.shape, np.inf)
@@ -91,22 +121,40 @@ def _poly_dt(coeffs: np.ndarray, lam: np.ndarray) -> np.ndarray:
     def unstable(r: np.ndarray) -> np.ndarray:
         return np.abs(np.polyval(coeffs[::-1], r * unit)) > 1.0
 
-    lo = np.zeros(lam_a.shape)
-    hi = np.full(lam_a.shape, 1e-6)
-    # grow hi until unstable (every explicit region is bounded) or give up at r = 10
-    for _ in range(60):
-        bad = unstable(hi)
-        if bad.all():
-            break
-        lo = np.where(bad, lo, hi)
-        hi = np.where(bad, hi, np.minimum(hi * 2.0, 10.0))
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        bad = unstable(mid)
-        hi = np.where(bad, mid, hi)
-        lo = np.where(bad, lo, mid)
-    out[active] = lo / np.abs(lam_a)
+    out[active] = _largest_stable(unstable, lam_a.shape) / np.abs(lam_a)
     return out
+
+
+def verlet_map(tau: np.ndarray, omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """The kernel's velocity Verlet step of ``tau`` (s) on x'' = -omega^2 x - gamma x' as a
+    matrix on (x, v), one ``(2, 2)`` per mode: ``(k, 2, 2)``."""
+    a0 = np.stack([-omega**2, -gamma], axis=-1)  # a = a0 . (x, v)
+    t = tau[:, None]
+    T = np.stack([np.array([1.0, 0.0]) + t * np.array([0.0, 1.0]) + 0.5 * t * t * a0,
+                  np.array([0.0, 1.0]) + t * a0], axis=1)  # predicted (x, v)
+    a1 = np.einsum("ka,kab->kb", a0, T)
+    v_new = np.array([0.0, 1.0]) + 0.5 * t * (a0 + a1)
+    return np.stack([T[:, 0], v_new], axis=1)
+
+
+def _composed_dt(weights: tuple[float, ...], omega: np.ndarray, gamma: np.ndarray
+                 ) -> np.ndarray:
+    """Largest h at which the product of Verlet maps of ``w h`` (w in ``weights``) has
+    spectral radius <= 1 for each mode (omega, gamma)."""
+    scale = np.maximum(np.maximum(omega, gamma), 1e-300)
+    w, g = omega / scale, gamma / scale
+
+    def unstable(r: np.ndarray) -> np.ndarray:
+        P = np.broadcast_to(np.eye(2), (r.shape[0], 2, 2))
+        for weight in weights:
+            P = verlet_map(weight * r, w, g) @ P
+        tr = P[:, 0, 0] + P[:, 1, 1]
+        det = P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] * P[:, 1, 0]
+        # Jury's test: both eigenvalues of a real 2 x 2 matrix lie in the closed unit disk iff
+        # |det| <= 1 and |tr| <= 1 + det (no square root: a neutral mode stays neutral)
+        return (np.abs(det) > 1.0 + 1e-12) | (np.abs(tr) > 1.0 + det + 1e-12)
+
+    return _largest_stable(unstable, omega.shape) / scale
 
 
 def stable_dt_from(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int,
@@ -124,6 +172,12 @@ def stable_dt_from(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
         # neither overflows nor divides by omega^2 (2 / gamma without springs, inf at rest)
         with np.errstate(divide="ignore"):
             h = 4.0 / (gamma + np.hypot(gamma, 2.0 * omega))
+        return max(float(np.min(h)), TINY_DT)
+    if method in COMPOSED:
+        active = (omega > 0) | (gamma > 0)
+        if not active.any():
+            return math.inf
+        h = _composed_dt(COMPOSED[method], omega[active], gamma[active])
         return max(float(np.min(h)), TINY_DT)
     if method not in _POLY:
         raise ValueError(f"no stability model for method {method!r}")

@@ -22,6 +22,7 @@ from .errors import DivergenceError
 from .forces import DampedSprings, Force, ForceField, MagneticField, ViscousDrag, Vortex
 from .kernels.fused import stage_schedule, use_streamed
 from .kernels.layout import (
+    M_DOP853,
     M_EULER,
     M_IMPLICIT_EULER,
     M_MIDPOINT,
@@ -29,6 +30,7 @@ from .kernels.layout import (
     M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    M_YOSHIDA4,
     PP_DRAG,
     PP_M,
     PP_MINV,
@@ -50,12 +52,16 @@ METHOD_CODES: dict[str, int] = {
     "midpoint": M_MIDPOINT,
     "rk4": M_RK4,
     "verlet": M_VERLET,
+    "yoshida4": M_YOSHIDA4,
     "implicit_euler": M_IMPLICIT_EULER,
     "rk45": M_RK45,
+    "dop853": M_DOP853,
 }
 METHODS: tuple[str, ...] = tuple(METHOD_CODES)
 MIN_MASS = ck.MIN_MASS  # the least mass (kg): 1 / m must be finite
-ADAPTIVE_METHODS: tuple[str, ...] = ("rk45",)  # ``run`` takes rtol/atol and varies the step
+#: ``run`` takes rtol/atol and varies the step: Dormand-Prince 5(4) and 8(5,3)
+ADAPTIVE_METHODS: tuple[str, ...] = ("rk45", "dop853")
+ADAPTIVE_CODES: tuple[int, ...] = (M_RK45, M_DOP853)
 
 DEFAULT_MAX_ABS = 1e12
 
@@ -130,7 +136,7 @@ def _check_method_args(method: str, code: int, substeps: int | str, rtol: float 
                        atol: float | None, max_steps: int | None) -> None:
     """Refuse the arguments ``method`` would ignore: tolerances and a step budget belong to the
     adaptive methods, substeps to the fixed-step ones."""
-    if code == M_RK45:
+    if code in ADAPTIVE_CODES:
         if not _is_one(substeps):
             raise ValueError(f"substeps applies to the fixed-step methods only; {method!r} "
                              f"chooses its own steps (set rtol and atol), got substeps="
@@ -144,7 +150,7 @@ def _check_method_args(method: str, code: int, substeps: int | str, rtol: float 
         verb = "applies" if len(given) == 1 else "apply"
         raise ValueError(f"{', '.join(given)} {verb} to the adaptive methods "
                          f"{ADAPTIVE_METHODS} only; {method!r} takes fixed steps of dt "
-                         "(use substeps, or method='rk45' for error control)")
+                         "(use substeps, or method='rk45' or 'dop853' for error control)")
 
 
 def _check_dt(dt: float) -> float:
@@ -215,7 +221,8 @@ class ParticleSystem:
         self._scene: PackedScene | None = None
         self._args: tuple = ()
         self._modules: dict[int, types.ModuleType] = {}  # its kernels, by integrator code
-        self._h_adaptive = 0.0  # rk45's next step, carried between calls
+        self._h_adaptive = 0.0  # an adaptive method's next step, carried between calls
+        self._stages: dict[int, np.ndarray] = {}  # adaptive methods' stage scratch, by code
         self.last_run_stats: dict[str, int] = {}
 
     # -- scene -----------------------------------------------------------------------------
@@ -471,19 +478,19 @@ class ParticleSystem:
         :param substeps: fixed-step methods only: split the step into this many equal steps (an
             integer in [1, 2**53]), or ``"auto"`` for the fewest that keep an explicit method
             within ``0.9 * stable_dt(method)`` (at most ``MAX_AUTO_SUBSTEPS``).
-        :param rtol: relative tolerance of ``"rk45"`` (which takes as many steps as it needs),
-            default 1e-6; adaptive methods only.
-        :param atol: absolute tolerance of ``"rk45"``, default 1e-9; adaptive methods only.
-        :param max_steps: most steps ``"rk45"`` may attempt in this call before it raises,
-            default 1,000,000; adaptive methods only.
+        :param rtol: relative tolerance of the adaptive methods ``"rk45"`` and ``"dop853"``
+            (which take as many steps as they need), default 1e-6; adaptive methods only.
+        :param atol: absolute tolerance of the adaptive methods, default 1e-9.
+        :param max_steps: most steps an adaptive method may attempt in this call before it
+            raises, default 1,000,000; adaptive methods only.
 
         A parameter the method does not use raises ``ValueError`` rather than being ignored.
         """
         dt = _check_dt(dt)
         code = _method_code(method)
         _check_method_args(method, code, substeps, rtol, atol, max_steps)
-        if code == M_RK45:
-            self._advance_adaptive(self.t + dt, dt, rtol, atol, max_steps)
+        if code in ADAPTIVE_CODES:
+            self._advance_adaptive(code, method, self.t + dt, dt, rtol, atol, max_steps)
         elif _is_one(substeps):
             self._advance(dt, 1, code, method)
         else:
@@ -496,7 +503,8 @@ class ParticleSystem:
         """Advance by ``duration`` seconds in steps of ``dt`` (the last one shortened so the run
         ends exactly at ``t + duration``), the whole loop in one compiled call.
 
-        For ``"rk45"`` ``dt`` is the first and the largest step; ``last_run_stats`` then counts
+        For the adaptive methods (``"rk45"``, ``"dop853"``) ``dt`` is the first and the largest
+        step; ``last_run_stats`` then counts
         accepted and rejected steps and derivative evaluations. ``substeps``, ``rtol``,
         ``atol`` and ``max_steps`` as in ``step``; a run takes at most 2**53 steps.
         """
@@ -505,8 +513,8 @@ class ParticleSystem:
         code = _method_code(method)
         _check_method_args(method, code, substeps, rtol, atol, max_steps)
         t_end = self.t + duration
-        if code == M_RK45:
-            self._advance_adaptive(t_end, dt, rtol, atol, max_steps)
+        if code in ADAPTIVE_CODES:
+            self._advance_adaptive(code, method, t_end, dt, rtol, atol, max_steps)
             return
         k = 1 if _is_one(substeps) else self._substeps(dt, method, substeps)
         h = dt / k
@@ -575,8 +583,8 @@ class ParticleSystem:
         if err is not None:
             raise err
 
-    def _advance_adaptive(self, t_end: float, dt: float, rtol: float | None,
-                          atol: float | None, max_steps: int | None) -> None:
+    def _advance_adaptive(self, code: int, method: str, t_end: float, dt: float,
+                          rtol: float | None, atol: float | None, max_steps: int | None) -> None:
         rtol = 1e-6 if rtol is None else ck.positive("rtol", rtol)
         atol = 1e-9 if atol is None else ck.positive("atol", atol)
         max_steps = 1_000_000 if max_steps is None else ck.integer("max_steps", max_steps, 1,
@@ -584,9 +592,13 @@ class ParticleSystem:
         self.packed()
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
-        status, t, h_next = self._kernels(M_RK45).advance_adaptive(
+        module = self._kernels(code)
+        stages = self._stages.get(code)
+        if stages is None:  # the method's stage scratch, made on its first use
+            stages = self._stages[code] = aligned.zeros((module.STAGE_ROWS, self.n, 2, self.dim))
+        status, t, h_next = module.advance_adaptive(
             self._Y, self.t, t_end, h, dt, rtol, atol, self.max_abs, stats, int(max_steps),
-            *self._args)
+            stages, *self._args)
         self.t = t
         self._h_adaptive = h_next if status == 0 else 0.0  # after a failure: start afresh
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
@@ -595,19 +607,19 @@ class ParticleSystem:
             self._check_field(t, self._Y, dt)
         if status == STEP_LIMIT:
             raise DivergenceError(
-                f"rk45 took its max_steps={max_steps} steps and reached only t={t:.6g} s of "
+                f"{method} took its max_steps={max_steps} steps and reached only t={t:.6g} s of "
                 f"{t_end:.6g} s (last step {h_next:.3g} s, rtol={rtol:g}, atol={atol:g}): the "
                 "scene is stiff or discontinuous here. Use method='implicit_euler', looser "
                 "tolerances or a larger max_steps.",
-                t=t, method="rk45", dt=h_next, bound="step limit")
+                t=t, method=method, dt=h_next, bound="step limit")
         if status == STEP_UNDERFLOW:
             raise DivergenceError(
-                f"rk45's step size fell below round-off ({h_next:.3g} s) at t={t:.6g} s with "
+                f"{method}'s step size fell below round-off ({h_next:.3g} s) at t={t:.6g} s with "
                 f"rtol={rtol:g}, atol={atol:g}: the scene is too stiff for an explicit method "
                 "here. Use method='implicit_euler' or looser tolerances.",
-                t=t, method="rk45", dt=h_next, bound="step size underflow")
+                t=t, method=method, dt=h_next, bound="step size underflow")
         if status:
-            self._diverged("rk45", h_next)
+            self._diverged(method, h_next)
 
     def _diverged(self, method: str, dt: float) -> None:
         bound = ""
@@ -638,7 +650,8 @@ class ParticleSystem:
         ``_y`` and the kernels' argument tuple shares the control and scene arrays, links a
         plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
         state = self.__dict__.copy()
-        for derived in ("_Y", "_scene", "_args", "_schedule", "_ints", "_ts", "_modules"):
+        for derived in ("_Y", "_scene", "_args", "_schedule", "_ints", "_ts", "_modules",
+                        "_stages"):
             state.pop(derived, None)
         state["_y"] = np.array(self._y)
         state["_control"] = np.array(self._control)
@@ -652,6 +665,7 @@ class ParticleSystem:
         self._scene = None  # packed again from the forces and planes on first use
         self._args = ()
         self._modules = {}
+        self._stages = {}
 
     def __repr__(self) -> str:
         names = ", ".join(type(f).__name__ for f in self._forces)

@@ -10,7 +10,9 @@ import pytest
 import sim
 from sim.bench import stability as suite
 
-EXPLICIT = ("euler", "symplectic_euler", "midpoint", "rk4", "verlet")
+EXPLICIT = ("euler", "symplectic_euler", "midpoint", "rk4", "verlet", "yoshida4")
+#: derivative evaluations per attempted step of each adaptive method (FSAL: one more at start)
+STAGE_EVALS = {"rk45": 6, "dop853": 12}
 STIFF_CASES = [c for c in suite.cases(quick=False)
                if c.name.startswith(("stiff spring", "huge dt", "mass ratio"))]
 
@@ -144,7 +146,8 @@ def test_substeps_auto_keeps_rk4_stable_on_stiff_spring() -> None:
         spring(1e6).step(1e-2, "rk4", substeps=0)
 
 
-def test_rk45_meets_tolerance_and_counts_steps() -> None:
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+def test_adaptive_meets_tolerance_and_counts_steps(method: str) -> None:
     """Damped spring to a pinned anchor: error shrinks with rtol; stats are consistent."""
     ks, kd, x0 = 100.0, 0.5, 0.1
     w0 = 10.0
@@ -156,26 +159,30 @@ def test_rk45_meets_tolerance_and_counts_steps() -> None:
     for rtol in (1e-4, 1e-7, 1e-10):
         ps = spring(ks, kd)
         ps.x = [[0.0, 0.0], [0.9 + x0, 0.0]]
-        ps.run(5.0, 0.5, "rk45", rtol=rtol, atol=rtol * 1e-3)
+        ps.run(5.0, 0.5, method, rtol=rtol, atol=rtol * 1e-3)
         assert ps.t == 5.0
         stats = ps.last_run_stats
-        # FSAL: 6 new evaluations per attempted step plus the first one
-        assert stats["nfev"] == 6 * (stats["accepted"] + stats["rejected"]) + 1
+        # FSAL: the new evaluations of each attempted step plus the first one
+        assert stats["nfev"] == STAGE_EVALS[method] * (stats["accepted"] + stats["rejected"]) + 1
         errors.append(abs(ps.x[1, 0] - 0.9 - exact))
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 1e-9
 
 
-def test_rk45_rejects_steps_when_started_too_large() -> None:
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+def test_adaptive_rejects_steps_when_started_too_large(method: str) -> None:
     ps = spring(1e4)
     ps.x = [[0.0, 0.0], [1.0, 0.0]]
-    ps.run(0.1, 0.1, "rk45", rtol=1e-8, atol=1e-10)
+    ps.run(0.1, 0.1, method, rtol=1e-8, atol=1e-10)
     assert ps.last_run_stats["rejected"] >= 1
 
 
-def test_rk45_bad_tolerance() -> None:
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+def test_adaptive_bad_tolerance(method: str) -> None:
     with pytest.raises(ValueError, match="rtol"):
-        spring(1.0).run(1.0, 0.1, "rk45", rtol=0.0)
+        spring(1.0).run(1.0, 0.1, method, rtol=0.0)
+    with pytest.raises(ValueError, match="atol"):
+        spring(1.0).run(1.0, 0.1, method, atol=math.nan)
 
 
 def test_suite_never_returns_nan_and_implicit_always_stable() -> None:
@@ -194,25 +201,27 @@ def test_report_writes_csv_and_png(tmp_path) -> None:
     assert (tmp_path / "stability.png").stat().st_size > 1000
 
 
-def test_rk45_chained_runs_end_exactly() -> None:
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+def test_adaptive_chained_runs_end_exactly(method: str) -> None:
     """Round-off must not leave a sliver of a step (it used to end in a step-size underflow)."""
     ps = spring(100.0, 1.0)
     ps.set_state(ps.get_state(), t=4.001)
     for duration in (1.0, 0.1, 0.3, 2.0 / 3.0, 1e-3, 1.0):
         t_end = ps.t + duration
-        ps.run(duration, 1e-2, "rk45", rtol=1e-8, atol=1e-10)
+        ps.run(duration, 1e-2, method, rtol=1e-8, atol=1e-10)
         assert ps.t == t_end
 
 
-def test_rk45_step_limit_raises_clear_error() -> None:
-    ps = spring(1e8)  # omega = 1e4: rk45 needs ~1e4 steps per second of simulated time
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+def test_adaptive_step_limit_raises_clear_error(method: str) -> None:
+    ps = spring(1e8)  # omega = 1e4: an explicit method needs ~1e4 steps per simulated second
     ps.x = [[0.0, 0.0], [1.0, 0.0]]
-    with pytest.raises(sim.DivergenceError, match="max_steps=100") as info:
-        ps.run(10.0, 1e-2, "rk45", max_steps=100)
+    with pytest.raises(sim.DivergenceError, match=f"{method} took its max_steps=100") as info:
+        ps.run(10.0, 1e-2, method, max_steps=100)
     assert info.value.bound == "step limit"
     assert 0.0 < ps.t < 10.0 and np.isfinite(ps.get_state()).all()
     with pytest.raises(ValueError, match="max_steps"):
-        ps.run(1.0, 1e-2, "rk45", max_steps=0)
+        ps.run(1.0, 1e-2, method, max_steps=0)
 
 
 def test_report_bisection_agrees_with_estimate() -> None:

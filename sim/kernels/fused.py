@@ -37,8 +37,11 @@ from .layout import (
     F_DRAG,
     F_GRAVITY,
     F_MAGNETIC,
-    M_IMPLICIT_EULER,
-    M_RK45,
+    M_EULER,
+    M_MIDPOINT,
+    M_RK4,
+    M_SYMPLECTIC_EULER,
+    M_VERLET,
     PP_DRAG,
     PP_M,
     PP_MINV,
@@ -258,7 +261,11 @@ def use_streamed(method: int, state_size: int) -> bool:
     """Whether the streamed kernels (``advance_streamed`` of :mod:`sim.kernels.steps`) are
     the faster ones for integrator code ``method`` on a state of ``state_size`` (= 2 n d)
     entries (plain Python, for the callers)."""
-    return method != M_IMPLICIT_EULER and method != M_RK45 and state_size >= FUSED_MIN_STATE
+    return method in STREAMED_METHODS and state_size >= FUSED_MIN_STATE
+
+
+#: the integrators with a streamed step (``step_streamed``)
+STREAMED_METHODS = (M_EULER, M_SYMPLECTIC_EULER, M_MIDPOINT, M_RK4, M_VERLET)
 
 
 #: particles per block of a ``stage_schedule``: a block's states, forces and parameters, about

@@ -65,12 +65,9 @@ W_K2 = 2
 W_K3 = 3
 W_K4 = 4
 W_TMP = 5
-W_K5 = 6  # rows 6-9 serve the adaptive Dormand-Prince stages
-W_K6 = 7
-W_K7 = 8
-W_YNEW = 9
-W_CONTACTS = 10  # the step's contact list, particle indices (sim.kernels.contact.list_contacts)
-WORK_ROWS = 11
+W_YNEW = 6  # an adaptive method's trial state (its stages have a scratch array of their own)
+W_CONTACTS = 7  # the step's contact list, particle indices (sim.kernels.contact.list_contacts)
+WORK_ROWS = 8
 
 # integrator codes
 M_EULER = 0
@@ -80,6 +77,8 @@ M_RK4 = 3
 M_VERLET = 4
 M_IMPLICIT_EULER = 5
 M_RK45 = 6  # adaptive: error control, see sim.kernels.steps.advance_adaptive
+M_DOP853 = 7  # adaptive, 8th order: sim.kernels.dop853
+M_YOSHIDA4 = 8  # 4th-order symplectic: three velocity Verlet steps (Yoshida's triple jump)
 
 # status codes returned by the advance kernels
 OK = 0

@@ -12,16 +12,16 @@ with planes.
 The kernels take the state ``Y`` ``(n, 2, d)`` and the scene (:class:`sim.kernels.record.Scene`):
 
 - ``advance_batch(chunks, taken, home, Y, t0, dt, nsteps, max_abs, status, done, *scene)``:
-  ``nsteps`` fixed steps of ``dt`` seconds (not ``rk45``) of the chunks of copies of a batch
-  (``Y`` ``(B, n, 2, d)``, ``t0`` ``(B,)`` advanced in place, ``scene`` the batch's arrays) that
-  the call takes, on as many threads as call it; returns how many diverged, each copy's status
-  and steps done in ``status``, ``done``. A ``ParticleSystem``
-  steps as a batch of one copy (views of its arrays): one kernel serves both.
+  ``nsteps`` fixed steps of ``dt`` seconds (not the adaptive methods) of the chunks of copies of
+  a batch (``Y`` ``(B, n, 2, d)``, ``t0`` ``(B,)`` advanced in place, ``scene`` the batch's
+  arrays) that the call takes, on as many threads as call it; returns how many diverged, each
+  copy's status and steps done in ``status``, ``done``. A ``ParticleSystem`` steps as a batch
+  of one copy (views of its arrays): one kernel serves both.
 - ``advance_streamed(Y, t0, dt, nsteps, max_abs, sched, *scene)`` -> ``(status, steps done)``:
   the same for one scene too large for a core's cache and an explicit method, block by block
   (``sched``: ``stage_schedule``).
-- ``advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, *scene)``:
-  ``rk45`` with error control.
+- ``advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, K,
+  *scene)``: ``rk45`` or ``dop853`` with error control, ``K`` its stage scratch.
 - ``deriv``: the derivative, re-exported.
 
 ``*scene`` is the scene's arrays in the order of ``Scene``'s fields (``ParticleSystem.
@@ -37,6 +37,7 @@ import math
 import numpy as np
 from numba import njit
 
+from . import dop853
 from .adaptive import (
     A21,
     A31,
@@ -89,6 +90,7 @@ from .integrate import axpy, copy_flat, kick_drift, rk4_combine
 from .jit import inline_kernel, kernel
 from .layout import (
     DIVERGED,
+    M_DOP853,
     M_EULER,
     M_IMPLICIT_EULER,
     M_MIDPOINT,
@@ -96,6 +98,7 @@ from .layout import (
     M_RK45,
     M_SYMPLECTIC_EULER,
     M_VERLET,
+    M_YOSHIDA4,
     OK,
     STEP_LIMIT,
     STEP_UNDERFLOW,
@@ -104,9 +107,6 @@ from .layout import (
     W_K2,
     W_K3,
     W_K4,
-    W_K5,
-    W_K6,
-    W_K7,
     W_TMP,
     W_Y0,
     W_YNEW,
@@ -124,7 +124,7 @@ PLANES = True
 
 #: methods that list the contacts once per step and add the listed ones at every stage
 LISTS_CONTACTS = PLANES and (METHOD == M_MIDPOINT or METHOD == M_RK4 or METHOD == M_VERLET
-                             or METHOD == M_RK45)
+                             or METHOD == M_YOSHIDA4 or METHOD == M_RK45 or METHOD == M_DOP853)
 #: shared by every copy of a dimension: compiled once per process
 COLLIDE = collide_2d if DIM == 2 else collide_3d
 
@@ -132,6 +132,36 @@ COLLIDE = collide_2d if DIM == 2 else collide_3d
 
 
 # -- one fixed step ------------------------------------------------------------------------------
+
+#: Yoshida (1990) / Forest & Ruth (1990): the 4th-order composition of a symmetric 2nd-order
+#: step, w1 + w0 + w1 = 1, 2 w1^3 + w0^3 = 0
+YOSHIDA_W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
+YOSHIDA_W0 = 1.0 - 2.0 * YOSHIDA_W1
+
+
+@inline_kernel
+def verlet(t, h, first, S, N, S0, work, lst, nc, sc):
+    """One velocity Verlet step of ``h`` from ``S`` into ``N`` (distinct), using ``work``'s rows
+    ``W_K1``, ``W_K2`` and ``W_TMP``; forces that depend on v see the predicted velocity
+    v + h a0. ``S0`` is the state the step's contact list ``lst`` was made at, ``first``
+    whether this is the step's first force evaluation (``deriv_again`` otherwise)."""
+    K1 = work[W_K1]
+    K2 = work[W_K2]
+    T = work[W_TMP]
+    if first:
+        deriv(t, S, S0, K1, h, lst, nc, sc)
+    else:
+        deriv_again(t, S, S0, K1, h, lst, nc, sc)
+    hh = 0.5 * h * h
+    for i in range(S.shape[0]):
+        for a in range(DIM):
+            T[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * K1[i, 1, a]
+            T[i, 1, a] = S[i, 1, a] + h * K1[i, 1, a]
+    deriv_again(t + h, T, S0, K2, h, lst, nc, sc)
+    for i in range(S.shape[0]):
+        for a in range(DIM):
+            N[i, 0, a] = T[i, 0, a]
+            N[i, 1, a] = S[i, 1, a] + 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
 
 @inline_kernel
 def step(t, h, S, N, sf, nf, Wf, sc):
@@ -167,20 +197,16 @@ def step(t, h, S, N, sf, nf, Wf, sc):
         deriv_again(t + h, T, S, work[W_K4], h, lst, nc, sc)
         rk4_combine(nf, sf, h, Wf[W_K1], Wf[W_K2], Wf[W_K3], Wf[W_K4])
     elif METHOD == M_VERLET:
-        # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-        T = work[W_TMP]
-        K2 = work[W_K2]
-        deriv(t, S, S, K1, h, lst, nc, sc)
-        hh = 0.5 * h * h
-        for i in range(S.shape[0]):
-            for a in range(DIM):
-                T[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * K1[i, 1, a]
-                T[i, 1, a] = S[i, 1, a] + h * K1[i, 1, a]
-        deriv_again(t + h, T, S, K2, h, lst, nc, sc)
-        for i in range(S.shape[0]):
-            for a in range(DIM):
-                N[i, 0, a] = T[i, 0, a]
-                N[i, 1, a] = S[i, 1, a] + 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
+        verlet(t, h, True, S, N, S, work, lst, nc, sc)
+    elif METHOD == M_YOSHIDA4:
+        # Yoshida's triple jump: Verlet steps of w1 h, w0 h, w1 h (w0 < 0) through two
+        # intermediate states; the contacts are those listed at the step's start
+        A = work[W_K3]
+        B = work[W_K4]
+        verlet(t, YOSHIDA_W1 * h, True, S, A, S, work, lst, nc, sc)
+        verlet(t + YOSHIDA_W1 * h, YOSHIDA_W0 * h, False, A, B, S, work, lst, nc, sc)
+        verlet(t + (YOSHIDA_W1 + YOSHIDA_W0) * h, YOSHIDA_W1 * h, False, B, N, S, work, lst, nc,
+               sc)
     elif METHOD == M_IMPLICIT_EULER:
         # solved in place in N; the derivative leaves f0 in fxv[0], its output is scratch
         copy_flat(nf, sf)
@@ -289,35 +315,83 @@ def advance(Y, t0, dt, nsteps, max_abs, ints, ts, field, pp, g, flags, ctrl, sp_
     return ints[3], ints[4]
 
 
-# -- adaptive Dormand-Prince 5(4) ----------------------------------------------------------------
+# -- adaptive Dormand-Prince: 5(4) (rk45) and 8(5,3) (dop853) -----------------------------------
+
+#: the adaptive method's stage scratch rows (``advance_adaptive``'s ``K``; the last row is the
+#: derivative at the trial state, the next step's first stage), the exponent and the largest
+#: factor of its step-size control, and its derivative evaluations per attempted step
+if METHOD == M_DOP853:
+    STAGE_ROWS = dop853.STAGE_ROWS
+    ERROR_EXPONENT = -1.0 / 8.0
+    MAX_FACTOR = 6.0
+    STAGE_EVALS = dop853.N_STAGES
+else:
+    STAGE_ROWS = 7
+    ERROR_EXPONENT = -0.2
+    MAX_FACTOR = 5.0
+    STAGE_EVALS = 6
+
+
+@inline_kernel
+def rk45_trial(t, h, Y, Yn, T, K, lst, nc, sc, rtol, atol):
+    """Stages 2-7 of a Dormand-Prince 5(4) step of ``h`` from ``Y`` at ``t`` (``K[0]`` holds the
+    derivative there): the 5th-order solution into ``Yn``, its derivative into ``K[6]``;
+    returns the error norm (:mod:`sim.kernels.adaptive`)."""
+    K1, K2, K3, K4, K5, K6, K7 = K[0], K[1], K[2], K[3], K[4], K[5], K[6]
+    dp_combine(T, Y, h, A21, K1, 0.0, K1, 0.0, K1, 0.0, K1, 0.0, K1)
+    deriv_again(t + C2 * h, T, Y, K2, h, lst, nc, sc)
+    dp_combine(T, Y, h, A31, K1, A32, K2, 0.0, K1, 0.0, K1, 0.0, K1)
+    deriv_again(t + C3 * h, T, Y, K3, h, lst, nc, sc)
+    dp_combine(T, Y, h, A41, K1, A42, K2, A43, K3, 0.0, K1, 0.0, K1)
+    deriv_again(t + C4 * h, T, Y, K4, h, lst, nc, sc)
+    dp_combine(T, Y, h, A51, K1, A52, K2, A53, K3, A54, K4, 0.0, K1)
+    deriv_again(t + C5 * h, T, Y, K5, h, lst, nc, sc)
+    dp_combine(T, Y, h, A61, K1, A62, K2, A63, K3, A64, K4, A65, K5)
+    deriv_again(t + h, T, Y, K6, h, lst, nc, sc)
+    dp_combine(Yn, Y, h, B1, K1, B3, K3, B4, K4, B5, K5, B6, K6)
+    deriv_again(t + h, Yn, Y, K7, h, lst, nc, sc)
+    return dp_error_norm(Y, Yn, h, K1, K3, K4, K5, K6, K7, rtol, atol)
+
+
+@inline_kernel
+def dop853_trial(t, h, Y, Yn, T, K, lst, nc, sc, rtol, atol):
+    """Stages 2-12 of a Dormand-Prince 8(5,3) step of ``h`` from ``Y`` at ``t`` (``K[0]`` holds
+    the derivative there), then the 8th-order solution into ``Yn`` and its derivative into
+    ``K[12]``; returns the error estimate (:mod:`sim.kernels.dop853`). One loop over the
+    thirteen states, so the derivative is compiled in it once."""
+    size = Y.size
+    y = Y.reshape(size)
+    Kf = K.reshape((K.shape[0], size))
+    tf = T.reshape(size)
+    for s in range(1, dop853.STAGE_ROWS):
+        dop853.stage_state(tf, y, h, Kf, s)
+        deriv_again(t + dop853.TIMES[s] * h, T, Y, K[s], h, lst, nc, sc)
+    copy_flat(Yn.reshape(size), tf)
+    return dop853.error_norm(y, tf, h, Kf, rtol, atol)
+
 
 @kernel
-def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, *scene):
+def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_steps, K, *scene):
     """From ``t0`` to ``t_end`` starting with step ``h``: (status, t reached, next h), with the
-    error control of :mod:`sim.kernels.adaptive`. ``stats`` (int64, 3) accumulates accepted
-    steps, rejected steps and derivative evaluations; after ``max_steps`` attempted steps it
-    stops with ``STEP_LIMIT``. On divergence, step-size underflow or the step limit ``Y``
-    holds the last accepted state. Collisions apply at accepted step boundaries, after which
-    the FSAL derivative is evaluated again (the collision changed the state)."""
+    error control of ``METHOD`` (``rk45`` or ``dop853``). ``K`` ``(STAGE_ROWS, n, 2, d)`` is the
+    stage scratch. ``stats`` (int64, 3) accumulates accepted steps, rejected steps and
+    derivative evaluations; after ``max_steps`` attempted steps it stops with
+    ``STEP_LIMIT``. On divergence, step-size underflow or the step limit ``Y`` holds the last
+    accepted state. Collisions apply at accepted step boundaries, after which the first
+    stage's derivative is evaluated again (the collision changed the state)."""
     sc = Scene(*scene)
     work = sc.work
     size = Y.size
     y = Y.reshape(size)
     Wf = work.reshape((work.shape[0], size))
+    Kf = K.reshape((K.shape[0], size))
     Y0 = work[W_Y0]
-    K1 = work[W_K1]
-    K2 = work[W_K2]
-    K3 = work[W_K3]
-    K4 = work[W_K4]
-    K5 = work[W_K5]
-    K6 = work[W_K6]
-    K7 = work[W_K7]
     T = work[W_TMP]
     Yn = work[W_YNEW]
     lst = Wf[W_CONTACTS]
     nc = contacts_of(Y, sc, lst)
     t = t0
-    deriv(t, Y, Y, K1, h, lst, nc, sc)
+    deriv(t, Y, Y, K[0], h, lst, nc, sc)
     stats[2] += 1
     rejected_last = False
     attempts = 0
@@ -329,23 +403,14 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_ste
         hs = t_end - t if last else h
         if hs <= 1e-14 * max(1.0, abs(t)):
             return STEP_UNDERFLOW, t, h
-        dp_combine(T, Y, hs, A21, K1, 0.0, K1, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv_again(t + C2 * hs, T, Y, K2, hs, lst, nc, sc)
-        dp_combine(T, Y, hs, A31, K1, A32, K2, 0.0, K1, 0.0, K1, 0.0, K1)
-        deriv_again(t + C3 * hs, T, Y, K3, hs, lst, nc, sc)
-        dp_combine(T, Y, hs, A41, K1, A42, K2, A43, K3, 0.0, K1, 0.0, K1)
-        deriv_again(t + C4 * hs, T, Y, K4, hs, lst, nc, sc)
-        dp_combine(T, Y, hs, A51, K1, A52, K2, A53, K3, A54, K4, 0.0, K1)
-        deriv_again(t + C5 * hs, T, Y, K5, hs, lst, nc, sc)
-        dp_combine(T, Y, hs, A61, K1, A62, K2, A63, K3, A64, K4, A65, K5)
-        deriv_again(t + hs, T, Y, K6, hs, lst, nc, sc)
-        dp_combine(Yn, Y, hs, B1, K1, B3, K3, B4, K4, B5, K5, B6, K6)
-        deriv_again(t + hs, Yn, Y, K7, hs, lst, nc, sc)
-        stats[2] += 6
-        err = dp_error_norm(Y, Yn, hs, K1, K3, K4, K5, K6, K7, rtol, atol)
+        if METHOD == M_DOP853:
+            err = dop853_trial(t, hs, Y, Yn, T, K, lst, nc, sc, rtol, atol)
+        else:
+            err = rk45_trial(t, hs, Y, Yn, T, K, lst, nc, sc, rtol, atol)
+        stats[2] += STAGE_EVALS
         if not err <= 1.0:  # also rejects a NaN error
             stats[1] += 1
-            fac = 0.2 if not err < math.inf else max(0.2, 0.9 * err ** -0.2)
+            fac = 0.2 if not err < math.inf else max(0.2, 0.9 * err ** ERROR_EXPONENT)
             h = hs * min(1.0, fac)
             rejected_last = True
             continue
@@ -358,7 +423,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_ste
         if not bounded(y, max_abs):
             copy_flat(y, Wf[W_Y0])
             return DIVERGED, t - hs, hs
-        fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+        fac = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, max(0.2, 0.9 * err ** ERROR_EXPONENT))
         if rejected_last:
             fac = min(1.0, fac)
         rejected_last = False
@@ -366,10 +431,10 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_ste
             h = min(h_max, hs * fac)
         if PLANES:
             nc = contacts_of(Y, sc, lst)  # the collisions changed the state
-            deriv(t, Y, Y, K1, h, lst, nc, sc)
+            deriv(t, Y, Y, K[0], h, lst, nc, sc)
             stats[2] += 1
         else:
-            copy_flat(Wf[W_K1], Wf[W_K7])
+            copy_flat(Kf[0], Kf[STAGE_ROWS - 1])
     return OK, t, h
 
 
