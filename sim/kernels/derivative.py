@@ -69,15 +69,15 @@ def coupled_forces(t, Y, sc, f):
         call_field(sc.field, t, sc.fxv[1], sc.fxv[2], f)
 
 
-@kernel
-def deriv(t, Y, Yc, D, h, lst, nc, sc):
+@inline_kernel
+def derivative(t, Y, Yc, D, h, lst, nc, sc):
     """dY/dt = [v, f/m] at ``Y`` and time ``t`` into ``D`` (the seed's loop: clear the
     accumulator, sum every force, gather), the force left in ``sc.fxv[0]``.
 
     The contacts are decided by the step's start state ``Yc``: with ``nc`` >= 0 the particles
     in contact are the first ``nc`` of ``lst`` (``contacts_of``), with -1 every particle is
-    tested; ``h`` is the step the derivative serves (it caps friction). A kernel of its own:
-    inlined at every stage it would take numba longer to compile than the call costs."""
+    tested; ``h`` is the step the derivative serves (it caps friction). Inlined where it is
+    called (``deriv`` is the called kernel): see ``deriv``."""
     pp = sc.pp
     f = sc.fxv[0]
     particle_forces_by_row(pp[PP_M], pp[PP_MINV], pp[PP_DRAG], pp, sc.g, sc.flags, sc.ctrl, Y,
@@ -93,6 +93,15 @@ def deriv(t, Y, Yc, D, h, lst, nc, sc):
         return
     for i in range(Y.shape[0]):
         gather_particle(pp, Y, f, D, i, DIM)
+
+
+@kernel
+def deriv(t, Y, Yc, D, h, lst, nc, sc):
+    """``derivative`` as a kernel of its own, for the stages that call it. Inlined at every
+    stage it would take numba longer to compile than the call costs; the call costs about
+    20 ns, the price of passing the scene record's arrays, which only matters for scenes of a
+    few particles. The one stage loop that inlines it is ``deriv_stage``'s caller."""
+    derivative(t, Y, Yc, D, h, lst, nc, sc)
 
 
 @kernel
@@ -117,6 +126,16 @@ def deriv_again(t, Y, Yc, D, h, lst, nc, sc):
         gather(sc.pp, Y, sc.fxv[0], D)
     else:
         deriv(t, Y, Yc, D, h, lst, nc, sc)
+
+
+@inline_kernel
+def deriv_stage(t, Y, Yc, D, h, lst, nc, sc):
+    """``deriv_again`` with the derivative inlined, for a stage loop that has one call site
+    for all its stages (``dop853``'s): the call's cost saved where it is paid most often."""
+    if fixed_force(nc, sc.field, sc.flags, sc.sp_ij, sc.vort):
+        gather(sc.pp, Y, sc.fxv[0], D)
+    else:
+        derivative(t, Y, Yc, D, h, lst, nc, sc)
 
 
 @inline_kernel

@@ -10,9 +10,11 @@ differences in units of ``atol + rtol max(|y0|, |y1|)``,
     err = |h| ||e5||^2 / sqrt(N (||e5||^2 + 0.01 ||e3||^2)),
 
 the norm over the ``N`` state entries; a step is accepted when ``err <= 1`` and the next is
-``h * clip(0.9 err^(-1/8), 0.2, 6)`` (no growth right after a rejection; their fac1 and fac2,
-with scipy's least factor), as :func:`sim.kernels.steps.advance_adaptive` does for both
-adaptive methods.
+``h * clip(0.9 err^(-1/8 + 0.75 beta) err_prev^beta, 0.2, 6)`` with ``beta = 0.04``, the
+proportional-integral control of their DOPRI5 (no growth right after a rejection; a rejected
+step shrinks by ``clip(0.9 err^(-1/8), 0.2, 1)``); :func:`sim.kernels.steps.advance_adaptive`
+runs it. On the accuracy report's damped spring at rtol 1e-7 it rejected 0 of 128 steps where
+the plain control (beta = 0) rejected 39 of 160, for a smaller error.
 
 The coefficients are Hairer's, to the digits of his ``dop853.f`` (the values scipy's ``DOP853``
 uses too). The stepping loop is ``advance_adaptive`` in :mod:`sim.kernels.steps`, compiled per

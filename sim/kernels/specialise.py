@@ -114,7 +114,7 @@ class Spec(NamedTuple):
         """The integrator template's source with this composition's constants."""
         return _with_spec(_TEMPLATES["steps"], [
             f"from {_module_name(self.derivative_name)} import (contacts_of, deriv, deriv_again,"
-            " deriv_all)",
+            " deriv_all, deriv_stage)",
             "",
             f"METHOD = {METHOD_CONSTANTS[self.method]}",
             f"DIM = {self.dim}",
