@@ -56,6 +56,7 @@ def test_scipy_reference_agrees_with_closed_form(key: str) -> None:
     assert acc.state_error(Y[-1], prob.answer()) < 1e-8
     pt = acc.measure_scipy(prob, "RK45", 1e-6, TINY)
     assert pt.status == "ok" and 1e-9 < pt.error < 1e-3 and pt.time > 0
+    assert pt.kind == "scipy-psderiv" and pt.family == "scipy, ps.deriv RHS"
 
 
 @pytest.mark.parametrize("key", ["4", "5"])
@@ -89,17 +90,26 @@ def test_best_picks_the_fastest_point_under_target() -> None:
     pts = [acc.Point("1", "a", "sim", dt=0.1, error=1e-4, time=2.0),
            acc.Point("1", "b", "sim", dt=0.1, error=1e-7, time=3.0),
            acc.Point("1", "c", "sim", dt=0.1, error=1e-2, time=0.1),
-           acc.Point("1", "RK45", "scipy", rtol=1e-6, error=1e-7, time=30.0),
+           acc.Point("1", "RK45", "scipy-psderiv", rtol=1e-6, error=1e-7, time=30.0),
+           acc.Point("1", "Vern7", "cyrk", rtol=1e-6, error=1e-7, time=0.75),
+           acc.Point("1", "DOP853", "scipy-lean", rtol=1e-4, error=1e-4, time=0.5),
            acc.Point("1", "d", "sim", error=math.nan, status="diverged")]
     best = {t: acc.best(pts, t, ("sim",)) for t in acc.TARGETS}
     assert [None if b is None else b.method for b in best.values()] == ["a", "b", None]
     text = acc.table(_problem("1"), pts)
-    assert "| 1e-06 | b (dt=0.1, err 1.0e-07) | 3.00e+00 | RK45" in text and "| 10x |" in text
+    assert ("| 1e-06 | b (dt=0.1, err 1.0e-07) | 3.00e+00 | Vern7 (rtol=1e-06, err 1.0e-07) "
+            "| 7.50e-01 | 0.25x | none reached it | - | - | RK45 (rtol=1e-06, err 1.0e-07) "
+            "| 3.00e+01 | 10x |") in text
+    assert "| DOP853 (rtol=1e-04, err 1.0e-04) | 5.00e-01 | 0.25x |" in text   # 1e-3 row
+    assert "CyRK / project | best lean scipy method" in text
+    assert [acc.ratio_text(r) for r in (0.0123, 0.25, 3.44, 9.6, 123.4)] == [
+        "0.012x", "0.25x", "3.4x", "10x", "123x"]
 
 
 def test_quick_report_writes_csv_and_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                          ) -> None:
-    assert acc.main(["--quick", "--problems", "3", "--out", str(tmp_path)]) == 0
+    assert acc.main(["--quick", "--problems", "3", "--baselines", "scipy-psderiv",
+                     "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     assert "| 1e-06 |" in printed and "cores" in printed
     with (tmp_path / "accuracy.csv").open() as fh:
@@ -107,6 +117,7 @@ def test_quick_report_writes_csv_and_png(tmp_path: Path, capsys: pytest.CaptureF
     assert tuple(rows[0]) == acc.CSV_COLUMNS
     methods = {r["method"] for r in rows}
     assert set(sim.METHODS) | set(acc.SCIPY_METHODS) <= methods
+    assert {r["kind"] for r in rows} == {"sim", "sim-adaptive", "scipy-psderiv"}
     fixed = [r for r in rows if r["kind"] == "sim" and r["method"] == "rk4"]
     dts = sorted(float(r["dt_s"]) for r in fixed)
     assert len(dts) >= 6 and dts[-1] / dts[-7] == pytest.approx(10.0, rel=1e-6)

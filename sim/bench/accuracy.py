@@ -1,16 +1,28 @@
-"""Work-precision report: error against wall time for every integrator, side by side with scipy.
+"""Work-precision report: error against wall time for every integrator, side by side with the
+solvers a user would pick instead.
 
-``python -m sim.bench accuracy [--quick] [--out DIR] [--problems 1,2,...]`` runs five problems with
-known answers, sweeps every fixed-step method of ``sim.METHODS`` over dt (6 values per decade,
-from the largest useful step down to the round-off floor or a time cap), every adaptive method of
-``sim.ADAPTIVE_METHODS`` and ``scipy.integrate.solve_ivp`` (RK45, DOP853, Radau, LSODA) over rtol
-1e-3 .. 1e-11 (atol = rtol * the problem's atol scale), and measures the error at the final time
-(problem 4: the largest relative energy error over the whole trajectory) and the median wall time
-(s) of the whole integration after a warm-up run (numba compilation excluded).
+``python -m sim.bench accuracy [--quick] [--out DIR] [--problems 1,2,...] [--methods rk4,...]
+[--baselines cyrk,scipy-lean,scipy-psderiv]`` runs five problems with known answers, sweeps every
+fixed-step method of ``sim.METHODS`` over dt (6 values per decade, from the largest useful step
+down to the round-off floor or a time cap) and every adaptive method of ``sim.ADAPTIVE_METHODS``
+over rtol 1e-3 .. 1e-11 (atol = rtol * the problem's atol scale), then the baselines over the
+same rtols (``sim.bench.peers``):
 
-It prints per problem the fastest measured point of this project and of scipy at the error targets
-1e-3, 1e-6 and 1e-9, writes ``accuracy.csv`` with every point to ``--out`` and one log-log
-work-precision PNG per problem (``--png-dir``, default the same directory).
+- ``cyrk``: ``CyRK.nbsolve2_ivp`` with a hand-written numba cfunc right-hand side, every method
+  CyRK offers (skipped, with the reason printed, when CyRK is not installed);
+- ``scipy-lean``: ``scipy.integrate.solve_ivp`` (RK45, DOP853, Radau, LSODA) with a hand-written
+  NumPy right-hand side;
+- ``scipy-psderiv``: ``solve_ivp`` with this project's ``ps.deriv`` as the right-hand side.
+
+It measures the error at the final time (problem 4: the largest relative energy error over the
+whole trajectory) and the median wall time (s) of the whole integration after a warm-up run
+(numba compilation excluded, construction included: the project's timed call is
+``ps = prob.build(); ps.run(...)``). OpenBLAS is limited to one thread, like every solver here.
+
+It prints per problem the fastest measured point of this project and of each baseline at the
+error targets 1e-3, 1e-6 and 1e-9 with each baseline's time over the project's, writes
+``accuracy.csv`` with every point to ``--out`` and one log-log work-precision PNG per problem
+(``--png-dir``, default the same directory).
 """
 
 from __future__ import annotations
@@ -95,49 +107,78 @@ class Problem:
         return self.reference
 
 
+# The problems' numbers, one definition for the builders below and for the hand-written peers
+# of ``sim.bench.peers`` (SI units: m, s, kg, N/m, kg/s, C, T).
+SPRING_KS = 100.0          # problem 1: stiffness (N/m)
+SPRING_KD = 0.5            # damping (kg/s)
+SPRING_REST = 1.0          # rest length (m)
+SPRING_MASS = 1.0          # the free end's mass (kg); the anchor at the origin is pinned
+SPRING_X0 = 1.5            # the free end's start on the x axis (m), at rest
+GYRO_B = 1.0               # problem 2: field out of the plane (T)
+GYRO_Q = 1.0               # charge (C)
+GYRO_MASS = 1.0            # mass (kg)
+G = np.array([0.0, -9.81])  # problem 3 and 5: gravity (m/s^2)
+V0 = np.array([10.0, 10.0])  # problem 3: launch velocity (m/s)
+K_DRAG = 0.5               # problem 3: linear drag (kg/s)
+PROJECTILE_MASS = 1.0      # problem 3: mass (kg)
+FREE_CHAIN_N = 16          # problem 4: particles
+FREE_CHAIN_SPACING = 1.0   # spacing (m), also the springs' rest length
+FREE_CHAIN_MASS = 1.0      # mass of each particle (kg)
+FREE_CHAIN_KS = 100.0      # stiffness (N/m), undamped
+HANG_N = 32                # problem 5: particles, the first pinned
+HANG_SPACING = 0.05        # spacing (m), also the springs' rest length
+HANG_MASS = 0.01           # mass of each free particle (kg)
+HANG_KS = 1e4              # stiffness (N/m)
+HANG_KD = 1.0              # spring damping (kg/s)
+HANG_DRAG = 0.01           # linear drag on every particle (kg/s)
+
+
+def _gyro_rate() -> float:
+    """Problem 2's angular rate q B / m (1/s)."""
+    return GYRO_Q * GYRO_B / GYRO_MASS
+
+
 def _spring_anchor() -> sim.ParticleSystem:
-    x = np.array([[0.0, 0.0], [1.5, 0.0]])
-    ps = sim.ParticleSystem(x, None, np.array([np.inf, 1.0]))
-    return ps.add(sim.DampedSprings(np.array([[0, 1]]), 100.0, 0.5, 1.0))
+    x = np.array([[0.0, 0.0], [SPRING_X0, 0.0]])
+    ps = sim.ParticleSystem(x, None, np.array([np.inf, SPRING_MASS]))
+    return ps.add(sim.DampedSprings(np.array([[0, 1]]), SPRING_KS, SPRING_KD, SPRING_REST))
 
 
 def _spring_anchor_exact(t: float) -> np.ndarray:
-    """Closed form: u'' = -(ks/m) u - (kd/m) u' for the stretch u = x - 1 (m), u(0) = 0.5."""
-    ks, kd, m, u0 = 100.0, 0.5, 1.0, 0.5
+    """Closed form: u'' = -(ks/m) u - (kd/m) u' for the stretch u = x - rest (m), at rest at t=0."""
+    ks, kd, m, u0 = SPRING_KS, SPRING_KD, SPRING_MASS, SPRING_X0 - SPRING_REST
     gam = kd / (2 * m)
     wd = math.sqrt(ks / m - gam**2)
     c, s, e = math.cos(wd * t), math.sin(wd * t), math.exp(-gam * t)
     b = gam * u0 / wd
     u = e * (u0 * c + b * s)
     du = e * (-gam * (u0 * c + b * s) + wd * (-u0 * s + b * c))
-    return np.array([0.0, 0.0, 0.0, 0.0, 1.0 + u, 0.0, du, 0.0])
+    return np.array([0.0, 0.0, 0.0, 0.0, SPRING_REST + u, 0.0, du, 0.0])
 
 
 def _gyro() -> sim.ParticleSystem:
-    ps = sim.ParticleSystem(np.array([[1.0, 0.0]]), np.array([[0.0, -1.0]]), 1.0)
-    return ps.add(sim.MagneticField(1.0, 1.0))
+    ps = sim.ParticleSystem(np.array([[1.0, 0.0]]), np.array([[0.0, -_gyro_rate()]]), GYRO_MASS)
+    return ps.add(sim.MagneticField(GYRO_B, GYRO_Q))
 
 
 def _gyro_exact(t: float) -> np.ndarray:
-    """Closed form: the unit circle about the origin, clockwise at 1 rad/s (q B / m = 1)."""
-    return np.array([math.cos(t), -math.sin(t), -math.sin(t), -math.cos(t)])
-
-
-G = np.array([0.0, -9.81])
-V0 = np.array([10.0, 10.0])
-K_DRAG = 0.5
+    """Closed form: the unit circle about the origin, clockwise at w = q B / m (1/s)."""
+    w = _gyro_rate()
+    c, s = math.cos(w * t), math.sin(w * t)
+    return np.array([c, -s, -w * s, -w * c])
 
 
 def _projectile() -> sim.ParticleSystem:
-    ps = sim.ParticleSystem(np.zeros((1, 2)), V0[None, :], 1.0)
+    ps = sim.ParticleSystem(np.zeros((1, 2)), V0[None, :], PROJECTILE_MASS)
     return ps.add(sim.Gravity(G), sim.ViscousDrag(K_DRAG))
 
 
 def _projectile_exact(t: float) -> np.ndarray:
-    """Closed form of m v' = m g - k v (m = 1 kg): v = vt + (v0 - vt) e^(-k t / m)."""
-    vt = G / K_DRAG
-    e = math.exp(-K_DRAG * t)
-    x = vt * t + (V0 - vt) * (1.0 - e) / K_DRAG
+    """Closed form of m v' = m g - k v: v = vt + (v0 - vt) e^(-k t / m), vt = m g / k."""
+    m = PROJECTILE_MASS
+    vt = m * G / K_DRAG
+    e = math.exp(-K_DRAG * t / m)
+    x = vt * t + (V0 - vt) * (1.0 - e) * m / K_DRAG
     v = vt + (V0 - vt) * e
     return np.concatenate([x, v])
 
@@ -150,33 +191,44 @@ def _chain(n: int, spacing: float, m: float) -> tuple[np.ndarray, np.ndarray, np
 
 
 def _free_chain() -> sim.ParticleSystem:
-    x, pairs, m = _chain(16, 1.0, 1.0)
+    x, pairs, m = _chain(FREE_CHAIN_N, FREE_CHAIN_SPACING, FREE_CHAIN_MASS)
     rng = np.random.default_rng(4)
     ps = sim.ParticleSystem(x + rng.normal(0.0, 0.1, x.shape), rng.normal(0.0, 0.3, x.shape), m)
-    return ps.add(sim.DampedSprings(pairs, 100.0, 0.0, 1.0))
+    return ps.add(sim.DampedSprings(pairs, FREE_CHAIN_KS, 0.0, FREE_CHAIN_SPACING))
 
 
 def _hanging_chain() -> sim.ParticleSystem:
-    x, pairs, m = _chain(32, 0.05, 0.01)
+    x, pairs, m = _chain(HANG_N, HANG_SPACING, HANG_MASS)
     m[0] = np.inf
     ps = sim.ParticleSystem(x, None, m)
-    return ps.add(sim.Gravity(G), sim.DampedSprings(pairs, 1e4, 1.0), sim.ViscousDrag(0.01))
+    return ps.add(sim.Gravity(G), sim.DampedSprings(pairs, HANG_KS, HANG_KD, HANG_SPACING),
+                  sim.ViscousDrag(HANG_DRAG))
 
 
 def problems() -> list[Problem]:
     """The five problems of issue 4 (problem 5's reference is filled in by ``reference5``)."""
     return [
-        Problem("1", "damped spring to a pinned anchor (ks=100 N/m, kd=0.5 kg/s, m=1 kg, T=10 s)",
+        Problem("1", f"damped spring to a pinned anchor (ks={SPRING_KS:g} N/m, kd={SPRING_KD:g} "
+                f"kg/s, m={SPRING_MASS:g} kg, T=10 s)",
                 10.0, _spring_anchor, 0.1, exact=_spring_anchor_exact),
-        Problem("2", "charged particle in a uniform B field, 20 periods (qB/m=1 1/s, T=40π s)",
-                40 * math.pi, _gyro, 1.0, exact=_gyro_exact),
-        Problem("3", "projectile with gravity and linear drag (k=0.5 kg/s, m=1 kg, T=2 s)",
+        Problem("2", f"charged particle in a uniform B field, 20 periods (qB/m={_gyro_rate():g} "
+                "1/s, T=40π s)",
+                40 * math.pi / _gyro_rate(), _gyro, 1.0, exact=_gyro_exact),
+        Problem("3", f"projectile with gravity and linear drag (k={K_DRAG:g} kg/s, "
+                f"m={PROJECTILE_MASS:g} kg, T=2 s)",
                 2.0, _projectile, 0.2, exact=_projectile_exact),
-        Problem("4", "undamped free 16-particle spring chain (ks=100 N/m, m=1 kg, T=100 s)",
+        Problem("4", f"undamped free {FREE_CHAIN_N}-particle spring chain (ks={FREE_CHAIN_KS:g} "
+                f"N/m, m={FREE_CHAIN_MASS:g} kg, T=100 s)",
                 100.0, _free_chain, 0.1, energy=True),
-        Problem("5", "32-particle hanging chain, gravity + damping (ks=1e4 N/m, m=0.01 kg, T=1 s)",
+        Problem("5", f"{HANG_N}-particle hanging chain, gravity + damping (ks={HANG_KS:g} N/m, "
+                f"m={HANG_MASS:g} kg, T=1 s)",
                 1.0, _hanging_chain, 2e-3, atol_scale=1e-4),
     ]
+
+
+def sample_times(prob: Problem) -> np.ndarray:
+    """The energy problems' output times (s): 0, ``prob.sample``, ..., ``prob.T``."""
+    return np.linspace(0.0, prob.T, round(prob.T / prob.sample) + 1)
 
 
 # -- errors ------------------------------------------------------------------------------------
@@ -207,13 +259,23 @@ def energy_error(ps: sim.ParticleSystem, Y: np.ndarray, e0: float) -> float:
 
 
 # -- timing ------------------------------------------------------------------------------------
+# The kinds of point: this project's fixed-step and adaptive methods, then the baselines: CyRK's
+# nbsolve2_ivp with a numba cfunc right-hand side, solve_ivp with a hand-written NumPy one, and
+# solve_ivp with this project's ps.deriv (the label says so: no user would write that).
+KIND_LABELS: dict[str, str] = {
+    "sim": "sim", "sim-adaptive": "sim", "cyrk": "CyRK, cfunc RHS",
+    "scipy-lean": "scipy, NumPy RHS", "scipy-psderiv": "scipy, ps.deriv RHS",
+}
+BASELINES: tuple[str, ...] = ("cyrk", "scipy-lean", "scipy-psderiv")
+
+
 @dataclass
 class Point:
     """One measured point of a sweep; times in s."""
 
     problem: str
     method: str
-    kind: str                 # "sim" (fixed step), "sim-adaptive" or "scipy"
+    kind: str                 # a key of KIND_LABELS: "sim", "sim-adaptive", "cyrk", ...
     dt: float = math.nan
     rtol: float = math.nan
     atol: float = math.nan
@@ -226,6 +288,11 @@ class Point:
     @property
     def label(self) -> str:
         return f"dt={self.dt:.3g}" if self.kind == "sim" else f"rtol={self.rtol:.0e}"
+
+    @property
+    def family(self) -> str:
+        """Who computed the point: "sim" or a baseline's label (``KIND_LABELS``)."""
+        return KIND_LABELS.get(self.kind, self.kind)
 
 
 def timed(fn: Callable[[], object], cfg: Settings) -> tuple[float, float, int]:
@@ -276,18 +343,23 @@ def sim_trajectory(prob: Problem, method: str, dt: float, rtol: float = math.nan
 
 def measure_sim(prob: Problem, method: str, cfg: Settings, dt: float, rtol: float = math.nan,
                 ) -> Point:
-    """Error and median time of one run of this project's ``method`` on ``prob``."""
+    """Error and median time of one run of this project's ``method`` on ``prob``.
+
+    Construction included: the timed call builds the system and runs it,
+    ``ps = prob.build(); ps.run(prob.T, dt, method)``, as a user's script would (the baselines'
+    timed calls likewise start from the problem's numbers); the error is that run's.
+    """
     adaptive = method in sim.ADAPTIVE_METHODS
     atol = rtol * prob.atol_scale
     pt = Point(prob.key, method, "sim-adaptive" if adaptive else "sim", dt=dt,
                rtol=rtol if adaptive else math.nan, atol=atol if adaptive else math.nan)
     kw = _run_kwargs(method, rtol, atol)
-    ps = prob.build()
-    y0 = ps.get_state()
+    last: list[sim.ParticleSystem] = []
 
     def once() -> None:
-        ps.set_state(y0, t=0.0)
+        ps = prob.build()
         ps.run(prob.T, dt, method, **kw)
+        last[:] = [ps]
 
     try:
         if prob.energy:
@@ -295,7 +367,7 @@ def measure_sim(prob: Problem, method: str, cfg: Settings, dt: float, rtol: floa
             pt.error = energy_error(pse, Y, float(energies(pse, Y[:1])[0]))
         pt.time, pt.time_min, pt.repeats = timed(once, cfg)
         if not prob.energy:
-            pt.error = state_error(ps.get_state(), prob.answer())
+            pt.error = state_error(last[-1].get_state(), prob.answer())
     except sim.DivergenceError:
         pt.status = "diverged"
     if not math.isfinite(pt.error) and pt.status == "ok":
@@ -332,7 +404,51 @@ def sweep_adaptive(prob: Problem, method: str, cfg: Settings) -> list[Point]:
     return pts
 
 
-# -- scipy -------------------------------------------------------------------------------------
+# -- solvers of other packages ---------------------------------------------------------------
+def solution_error(prob: Problem, Y: np.ndarray) -> float:
+    """The error of states ``Y`` (k, state_dim): at T (the last row) against ``prob.answer()``,
+    or for an energy problem the largest relative energy error over the rows (sample times)."""
+    if prob.energy:
+        ps = prob.build()
+        return energy_error(ps, Y, float(energies(ps, Y[:1])[0]))
+    return state_error(Y[-1], prob.answer())
+
+
+def measure_solver(prob: Problem, kind: str, method: str, rtol: float, cfg: Settings,
+                   solve: Callable[[], np.ndarray]) -> Point:
+    """Error and median time of ``solve()``, which returns the states (k, state_dim) at its
+    output times (the last at T; an energy problem's at ``sample_times``) and raises
+    ``RuntimeError`` when the solver fails."""
+    pt = Point(prob.key, method, kind, rtol=rtol, atol=rtol * prob.atol_scale)
+    last: list[np.ndarray] = []
+
+    def once() -> None:
+        last[:] = [solve()]
+
+    try:
+        pt.time, pt.time_min, pt.repeats = timed(once, cfg)
+    except RuntimeError:
+        pt.status = "failed"
+        return pt
+    pt.error = solution_error(prob, last[-1])
+    if not math.isfinite(pt.error):
+        pt.status = "diverged"
+    return pt
+
+
+def sweep_solver(prob: Problem, method: str, cfg: Settings,
+                 measure: Callable[[Problem, str, float, Settings], Point]) -> list[Point]:
+    """rtol sweep of ``measure``, loose to tight, until a run takes longer than
+    ``cfg.scipy_cap`` (s)."""
+    pts = []
+    for rtol in cfg.rtols:
+        pt = measure(prob, method, rtol, cfg)
+        pts.append(pt)
+        if pt.status == "ok" and pt.time > cfg.scipy_cap:
+            break
+    return pts
+
+
 def scipy_solve(prob: Problem, method: str, rtol: float,
                 atol: float | None = None) -> tuple[sim.ParticleSystem, np.ndarray]:
     """``solve_ivp`` with ``ps.deriv`` as the right-hand side; states at the output times.
@@ -344,9 +460,7 @@ def scipy_solve(prob: Problem, method: str, rtol: float,
 
     ps = prob.build()
     y0 = ps.get_state()
-    t_eval = None
-    if prob.energy:
-        t_eval = np.linspace(0.0, prob.T, round(prob.T / prob.sample) + 1)
+    t_eval = sample_times(prob) if prob.energy else None
     sol = solve_ivp(lambda t, y: ps.deriv(y, t), (0.0, prob.T), y0, method=method, rtol=rtol,
                     atol=rtol * prob.atol_scale if atol is None else atol, t_eval=t_eval)
     if not sol.success:
@@ -355,32 +469,16 @@ def scipy_solve(prob: Problem, method: str, rtol: float,
 
 
 def measure_scipy(prob: Problem, method: str, rtol: float, cfg: Settings) -> Point:
-    """Error and median time of ``solve_ivp(method, rtol)`` on ``prob``."""
-    pt = Point(prob.key, method, "scipy", rtol=rtol, atol=rtol * prob.atol_scale)
-    out: list[tuple[sim.ParticleSystem, np.ndarray]] = []
-    try:
-        pt.time, pt.time_min, pt.repeats = timed(
-            lambda: out.append(scipy_solve(prob, method, rtol)), cfg)
-    except RuntimeError:
-        pt.status = "failed"
-        return pt
-    ps, Y = out[-1]
-    if prob.energy:
-        pt.error = energy_error(ps, Y, float(energies(ps, Y[:1])[0]))
-    else:
-        pt.error = state_error(Y[-1], prob.answer())
-    return pt
+    """Error and median time of ``solve_ivp(method, rtol)`` with ``ps.deriv`` on ``prob``
+    (kind ``"scipy-psderiv"``)."""
+    return measure_solver(prob, "scipy-psderiv", method, rtol, cfg,
+                          lambda: scipy_solve(prob, method, rtol)[1])
 
 
 def sweep_scipy(prob: Problem, method: str, cfg: Settings) -> list[Point]:
-    """rtol sweep, loose to tight, until a run takes longer than ``cfg.scipy_cap``."""
-    pts = []
-    for rtol in cfg.rtols:
-        pt = measure_scipy(prob, method, rtol, cfg)
-        pts.append(pt)
-        if pt.status == "ok" and pt.time > cfg.scipy_cap:
-            break
-    return pts
+    """rtol sweep of ``measure_scipy``, loose to tight, until a run takes longer than
+    ``cfg.scipy_cap``."""
+    return sweep_solver(prob, method, cfg, measure_scipy)
 
 
 # -- problem 5 reference -----------------------------------------------------------------------
@@ -421,20 +519,41 @@ def best(points: Sequence[Point], target: float, kinds: Sequence[str]) -> Point 
     return min(ok, key=lambda p: p.time) if ok else None
 
 
+# the table's baseline columns: (header of the method column, short name in the ratio's header,
+# the kind of point)
+TABLE_BASELINES: tuple[tuple[str, str, str], ...] = (
+    ("best CyRK method", "CyRK", "cyrk"),
+    ("best lean scipy method", "lean scipy", "scipy-lean"),
+    ("best scipy, ps.deriv RHS", "ps.deriv", "scipy-psderiv"),
+)
+
+
+def ratio_text(ratio: float) -> str:
+    """A time ratio as "12x", "3.4x" or "0.25x" (whole numbers from 10, else two significant
+    digits)."""
+    return f"{ratio:.0f}x" if ratio >= 9.5 else f"{ratio:.2g}x"
+
+
+def _cell(pt: Point | None) -> str:
+    return f"{pt.method} ({pt.label}, err {pt.error:.1e}) | {pt.time:.2e}" if pt \
+        else "none reached it | -"
+
+
 def table(prob: Problem, points: Sequence[Point]) -> str:
-    """Markdown table of the best method of each side at the error targets."""
-    rows = [f"Problem {prob.key}: {prob.title}", "",
-            "| error target | best sim method | time (s) | best scipy method | time (s) "
-            "| scipy / sim |", "|---|---|---|---|---|---|"]
+    """Markdown table of the fastest method of this project and of each baseline at the error
+    targets, with each baseline's time over the project's: > 1 means the project is faster."""
+    head = ["error target", "best project method", "time (s)"]
+    for column, short, _ in TABLE_BASELINES:
+        head += [column, "time (s)", f"{short} / project"]
+    rows = [f"Problem {prob.key}: {prob.title}", "", "| " + " | ".join(head) + " |",
+            "|" + "---|" * len(head)]
     for target in TARGETS:
         ours = best(points, target, ("sim", "sim-adaptive"))
-        ref = best(points, target, ("scipy",))
-        o = f"{ours.method} ({ours.label}, err {ours.error:.1e}) | {ours.time:.2e}" if ours \
-            else "none reached it | -"
-        s = f"{ref.method} ({ref.label}, err {ref.error:.1e}) | {ref.time:.2e}" if ref \
-            else "none reached it | -"
-        ratio = f"{ref.time / ours.time:.0f}x" if ours and ref else "-"
-        rows.append(f"| {target:.0e} | {o} | {s} | {ratio} |")
+        cells = [f"{target:.0e}", _cell(ours)]
+        for _, _, kind in TABLE_BASELINES:
+            ref = best(points, target, (kind,))
+            cells += [_cell(ref), ratio_text(ref.time / ours.time) if ours and ref else "-"]
+        rows.append("| " + " | ".join(cells) + " |")
     rows.extend(f"  ({n})" for n in prob.notes)
     return "\n".join(rows)
 
@@ -466,16 +585,48 @@ def machine() -> str:
     import numba
     import scipy
 
+    from sim.bench import peers
+
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
     return (f"{cpu}, {os.cpu_count()} cores (shared machine; load average now {load})\nPython "
             f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
-            f"scipy {scipy.__version__}, matplotlib {matplotlib.__version__}, "
-            f"sim {sim.__version__}")
+            f"scipy {scipy.__version__}, {peers.cyrk_label()}, "
+            f"matplotlib {matplotlib.__version__}, sim {sim.__version__}")
+
+
+# a colour per method name (the baselines' shared names, RK45 say, share a colour and differ by
+# line style); names not listed take C0..C9 by position
+def limit_blas_threads(n: int = 1) -> str:
+    """Limit the BLAS libraries this process has loaded (numpy's and scipy's, the latter
+    loaded here) to ``n`` threads for the rest of the process (threadpoolctl); what it did, as
+    text.
+
+    Every solver here runs on one core (this project's runs, CyRK's C++); scipy's implicit
+    methods factorise with LAPACK, whose OpenBLAS threads on this shared two-core machine made
+    each LU of problem 5 (256 x 256) take ~12 ms instead of ~1 ms.
+    """
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    threadpool_limits(limits=n, user_api="blas")
+    libs = sorted({Path(info["filepath"]).name for info in threadpool_info()
+                   if info.get("user_api") == "blas"})
+    if not libs:
+        return "BLAS threads left as they are (no BLAS found)"
+    return f"BLAS limited to {n} thread{'s' if n > 1 else ''} ({', '.join(libs)})"
 
 
 STYLE = {"euler": "C0", "symplectic_euler": "C1", "midpoint": "C2", "rk4": "C3", "verlet": "C4",
-         "implicit_euler": "C9", "rk45": "k",
-         "RK45": "C5", "DOP853": "C6", "Radau": "C7", "LSODA": "C8"}
+         "implicit_euler": "C9", "rk45": "k", "dop853": "#7f3b08", "yoshida4": "#1b7837",
+         "blanes_moan4": "#762a83",
+         "RK45": "C5", "DOP853": "C6", "Radau": "C7", "LSODA": "C8",
+         "RK23": "#b2182b", "BDF": "#2166ac", "Tsit5": "#e08214", "Vern7": "#8c6bb1",
+         "Vern8": "#35978f"}
+# line style and marker per kind of point: one family of lines each
+KIND_STYLE: dict[str, tuple[str, str]] = {
+    "sim": ("-", "o"), "sim-adaptive": ("-", "o"), "cyrk": (":", "D"),
+    "scipy-lean": ("-.", "^"), "scipy-psderiv": ("--", "s"),
+}
 
 
 def energy_series(prob: Problem, methods: Sequence[str], dt: float
@@ -501,18 +652,19 @@ def plot(prob: Problem, points: Sequence[Point], path: Path, footer: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2 if extra else 1, figsize=(12 if extra else 7.5, 5), squeeze=False)
+    fig, axes = plt.subplots(1, 2 if extra else 1, figsize=(14 if extra else 8.5, 7.5),
+                             squeeze=False)
     ax = axes[0, 0]
-    methods = list(dict.fromkeys(p.method for p in points))
-    for i, method in enumerate(methods):
-        pts = [p for p in points if p.method == method and p.status == "ok" and p.error > 0]
+    series = list(dict.fromkeys((p.kind, p.method) for p in points))
+    for i, (kind, method) in enumerate(series):
+        pts = [p for p in points if (p.kind, p.method) == (kind, method) and p.status == "ok"
+               and p.error > 0]
         if not pts:
             continue
-        kind = pts[0].kind
-        ax.loglog([p.error for p in pts], [p.time for p in pts],
-                  "--s" if kind == "scipy" else "-o", color=STYLE.get(method, f"C{i % 10}"),
-                  ms=3.5 if kind != "scipy" else 4, lw=1.2,
-                  label=f"{method} ({'scipy' if kind == 'scipy' else 'sim'})")
+        line, marker = KIND_STYLE.get(kind, ("-", "x"))
+        ax.loglog([p.error for p in pts], [p.time for p in pts], ls=line, marker=marker,
+                  color=STYLE.get(method, f"C{i % 10}"), ms=3.5, lw=1.2,
+                  label=f"{method} ({pts[0].family})")
     for target in TARGETS:
         ax.axvline(target, color="0.85", lw=0.8, zorder=0)
     ax.set_xlim(right=10.0)
@@ -521,11 +673,16 @@ def plot(prob: Problem, points: Sequence[Point], path: Path, footer: str,
     ax.set_ylabel("median wall time of the whole run (s)")
     ax.set_title(f"Problem {prob.key}: {prob.title}", fontsize=9)
     ax.grid(True, which="major", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    handles, labels = ax.get_legend_handles_labels()
+    columns = 5 if extra else 3
+    rows = -(-len(labels) // columns)
+    legend_height = 0.06 + 0.022 * rows    # figure fraction under the axes: legend and footer
+    fig.legend(handles, labels, loc="lower center", ncol=columns, fontsize=6,
+               bbox_to_anchor=(0.5, 0.045), frameon=False)
     if extra:
         extra(axes[0, 1])
     fig.text(0.01, 0.01, footer, fontsize=6, color="0.3")
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.tight_layout(rect=(0, legend_height, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -568,10 +725,10 @@ def _convergence_panel(conv: Convergence) -> Callable[[Axes], None]:
 
 
 # -- report ------------------------------------------------------------------------------------
-def compile_kernels(prob: Problem) -> None:
-    """Compile (or load) the kernels of ``prob``'s scene for every method and its derivative
-    before anything is timed: each scene composition has kernels of its own."""
-    for method in sim.METHODS:
+def compile_kernels(prob: Problem, methods: Sequence[str] | None = None) -> None:
+    """Compile (or load) the kernels of ``prob``'s scene for every method (or ``methods``) and
+    its derivative before anything is timed: each scene composition has kernels of its own."""
+    for method in sim.METHODS if methods is None else methods:
         ps = prob.build()
         try:
             ps.step(prob.dt_max, method, **_run_kwargs(method, 1e-6, 1e-9))
@@ -580,38 +737,66 @@ def compile_kernels(prob: Problem) -> None:
     prob.build().deriv()
 
 
-def run_problem(prob: Problem, cfg: Settings, log: Callable[[str], None] = print) -> list[Point]:
-    """Every sim method and every scipy method on ``prob``."""
+Sweep = Callable[[Problem, str, Settings], list[Point]]   # (problem, method, settings) -> points
+
+
+def run_problem(prob: Problem, cfg: Settings, log: Callable[[str], None] = print,
+                methods: Sequence[str] | None = None,
+                baselines: Sequence[str] = BASELINES) -> list[Point]:
+    """Every sim method (or ``methods``), then the ``baselines`` (kinds of ``BASELINES``) on
+    ``prob``: CyRK (skipped with a note when it is not installed), solve_ivp with the
+    hand-written NumPy right-hand side, solve_ivp with ``ps.deriv``."""
+    import scipy.integrate  # noqa: F401  (imported here, not inside the first timed run)
+
+    from sim.bench import peers
+
     adaptive = tuple(getattr(sim, "ADAPTIVE_METHODS", ()))
     points: list[Point] = []
-    compile_kernels(prob)
-    for method in sim.METHODS:
+    compile_kernels(prob, methods)
+    for method in sim.METHODS if methods is None else methods:
         t0 = time.perf_counter()
         pts = (sweep_adaptive if method in adaptive else sweep_fixed)(prob, method, cfg)
         points += pts
         log(f"  problem {prob.key} {method:17s} {len(pts):3d} points "
             f"{time.perf_counter() - t0:6.1f} s")
-    for method in SCIPY_METHODS:
-        t0 = time.perf_counter()
-        pts = sweep_scipy(prob, method, cfg)
-        points += pts
-        log(f"  problem {prob.key} scipy {method:11s} {len(pts):3d} points "
-            f"{time.perf_counter() - t0:6.1f} s")
+    peer_sweeps: list[tuple[str, Sequence[str], Sweep]] = []
+    has_peer = prob.key in peers.PEERS
+    if "cyrk" in baselines and has_peer:
+        why = peers.cyrk_missing()
+        if why is None:
+            log(f"  problem {prob.key} CyRK ready: {peers.compile_cyrk(prob)}")
+            peer_sweeps.append(("cyrk", peers.cyrk_methods(), peers.sweep_cyrk))
+        else:
+            prob.notes.append(f"CyRK series skipped: {why}")
+            log(f"  problem {prob.key} CyRK series skipped: {why}")
+    if "scipy-lean" in baselines and has_peer:
+        peer_sweeps.append(("scipy-lean", SCIPY_METHODS, peers.sweep_lean_scipy))
+    if "scipy-psderiv" in baselines:
+        peer_sweeps.append(("scipy-psderiv", SCIPY_METHODS, sweep_scipy))
+    for kind, kind_methods, sweep in peer_sweeps:
+        for method in kind_methods:
+            t0 = time.perf_counter()
+            pts = sweep(prob, method, cfg)
+            points += pts
+            log(f"  problem {prob.key} {kind + ' ' + method:24s} {len(pts):3d} points "
+                f"{time.perf_counter() - t0:6.1f} s")
     return points
 
 
 def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] | None = None,
-           log: Callable[[str], None] = print) -> tuple[list[Problem], list[Point]]:
+           log: Callable[[str], None] = print, methods: Sequence[str] | None = None,
+           baselines: Sequence[str] = BASELINES) -> tuple[list[Problem], list[Point]]:
     """Run the sweeps, print the tables, write the CSV and (unless png_dir is None) the PNGs."""
     probs = [p for p in problems() if keys is None or p.key in keys]
     log(f"machine: {machine()}")
+    log(f"BLAS: {limit_blas_threads(1)}")
     points: list[Point] = []
     tables = []
     for prob in probs:
         extra = None
         if prob.key == "5":
             extra = _convergence_panel(reference5(prob, cfg))
-        pts = run_problem(prob, cfg, log)
+        pts = run_problem(prob, cfg, log, methods, baselines)
         points += pts
         if prob.energy:
             extra = _energy_panel(prob, 0.02)
@@ -628,8 +813,20 @@ def report(cfg: Settings, out: Path, png_dir: Path | None, keys: Sequence[str] |
     return probs, points
 
 
+def _names(text: str | None, allowed: Sequence[str], what: str) -> list[str] | None:
+    """A comma-separated option as a list, each name checked against ``allowed``."""
+    if text is None:
+        return None
+    names = [k.strip() for k in text.split(",") if k.strip()]
+    unknown = [k for k in names if k not in allowed]
+    if unknown:
+        raise SystemExit(f"unknown {what} {', '.join(unknown)}: choose from {', '.join(allowed)}")
+    return names
+
+
 def main(argv: list[str]) -> int:
-    """``python -m sim.bench accuracy [--quick] [--out DIR] [--png-dir DIR] [--problems 1,2]``."""
+    """``python -m sim.bench accuracy [--quick] [--out DIR] [--png-dir DIR] [--no-png]
+    [--problems 1,2] [--methods rk4,dop853] [--baselines cyrk,scipy-lean,scipy-psderiv]``."""
     ap = argparse.ArgumentParser(prog="python -m sim.bench accuracy", description=__doc__.split(
         "\n")[0])
     ap.add_argument("--quick", action="store_true", help="short sweeps (under a minute)")
@@ -639,10 +836,17 @@ def main(argv: list[str]) -> int:
                     help="directory of the PNGs (default: --out; docs/accuracy for the README)")
     ap.add_argument("--no-png", action="store_true", help="skip the diagrams")
     ap.add_argument("--problems", default=None, help="comma-separated problem numbers (1-5)")
+    ap.add_argument("--methods", default=None,
+                    help="comma-separated methods of this project (default: all of sim.METHODS)")
+    ap.add_argument("--baselines", default=",".join(BASELINES),
+                    help=f"comma-separated baselines (default: all, {','.join(BASELINES)})")
     args = ap.parse_args(argv)
     keys = None if args.problems is None else [k.strip() for k in args.problems.split(",")]
+    methods = _names(args.methods, sim.METHODS, "method")
+    baselines = _names(args.baselines, BASELINES, "baseline") or []
     png_dir = None if args.no_png else (args.png_dir or args.out)
     t0 = time.perf_counter()
-    report(QUICK if args.quick else FULL, args.out, png_dir, keys)
+    report(QUICK if args.quick else FULL, args.out, png_dir, keys, methods=methods,
+           baselines=baselines)
     print(f"total {time.perf_counter() - t0:.0f} s")
     return 0
