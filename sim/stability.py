@@ -15,6 +15,8 @@ stability region:
 - yoshida4 (three Verlet steps of w1 h, w0 h, w1 h): the spectral radius of the product of the
   three Verlet maps of the damped mode (as the kernel computes them: a velocity-dependent force
   sees the predicted velocity) <= 1, found by bisection; h omega < 1.573 undamped.
+- blanes_moan4 (7 kicks and 6 drifts): the same for the product of its kick and drift maps;
+  h omega < 5.03 undamped.
 - implicit_euler, rk45 and dop853 have no step bound (backward Euler is unconditionally stable
   on this model; the adaptive methods pick their own steps).
 
@@ -43,6 +45,13 @@ UNBOUNDED = ("implicit_euler", "rk45", "dop853")
 #: methods composed of Verlet steps: the fractions of the step each takes (sim.kernels.steps)
 _W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
 COMPOSED = {"yoshida4": (_W1, 1.0 - 2.0 * _W1, _W1)}
+#: methods split into kicks and drifts: (kick fractions, drift fractions), a kick first, the
+#: kicks and drifts alternating (sim.kernels.steps: Blanes & Moan's SRKN_6^b)
+_A1, _A2 = 0.245298957184271, 0.604872665711080
+_B1, _B2, _B3 = 0.0829844064174052, 0.396309801498368, -0.0390563049223486
+SPLIT = {"blanes_moan4": (
+    (_B1, _B2, _B3, 1.0 - 2.0 * (_B1 + _B2 + _B3), _B3, _B2, _B1),
+    (_A1, _A2, 0.5 - (_A1 + _A2), 0.5 - (_A1 + _A2), _A2, _A1))}
 
 BOUND_TEXT = {
     "euler": "|1 + h lambda| <= 1 (unstable on undamped springs at any dt)",
@@ -52,6 +61,7 @@ BOUND_TEXT = {
     "verlet": "h^2 omega^2 + 2 h gamma < 4 (h omega < 2 undamped)",
     "yoshida4": "three Verlet maps of w h, w = 1.351, -1.702, 1.351, stable (h omega < 1.573 "
                 "undamped)",
+    "blanes_moan4": "its 7 kick and 6 drift maps stable (h omega < 5.03 undamped)",
 }
 
 
@@ -137,17 +147,38 @@ def verlet_map(tau: np.ndarray, omega: np.ndarray, gamma: np.ndarray) -> np.ndar
     return np.stack([T[:, 0], v_new], axis=1)
 
 
-def _composed_dt(weights: tuple[float, ...], omega: np.ndarray, gamma: np.ndarray
-                 ) -> np.ndarray:
-    """Largest h at which the product of Verlet maps of ``w h`` (w in ``weights``) has
+def split_map(kicks: tuple[float, ...], drifts: tuple[float, ...], tau: np.ndarray,
+              omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """A kick-drift step of ``tau`` (s) on x'' = -omega^2 x - gamma x' as a matrix on (x, v),
+    ``(k, 2, 2)``: kicks v += b tau a(x, v) and drifts x += c tau v, alternating, a kick first."""
+    k = tau.shape[0]
+    P = np.broadcast_to(np.eye(2), (k, 2, 2))
+    for j, b in enumerate(kicks):
+        kick = np.zeros((k, 2, 2))
+        kick[:, 0, 0] = 1.0
+        kick[:, 1, 0] = -b * tau * omega**2
+        kick[:, 1, 1] = 1.0 - b * tau * gamma
+        P = kick @ P
+        if j < len(drifts):
+            drift = np.broadcast_to(np.eye(2), (k, 2, 2)).copy()
+            drift[:, 0, 1] = drifts[j] * tau
+            P = drift @ P
+    return P
+
+
+def _composed_dt(method: str, omega: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    """Largest h at which ``method``'s step (Verlet maps of ``w h``, or kicks and drifts) has
     spectral radius <= 1 for each mode (omega, gamma)."""
     scale = np.maximum(np.maximum(omega, gamma), 1e-300)
     w, g = omega / scale, gamma / scale
 
     def unstable(r: np.ndarray) -> np.ndarray:
-        P = np.broadcast_to(np.eye(2), (r.shape[0], 2, 2))
-        for weight in weights:
-            P = verlet_map(weight * r, w, g) @ P
+        if method in SPLIT:
+            P = split_map(*SPLIT[method], r, w, g)
+        else:
+            P = np.broadcast_to(np.eye(2), (r.shape[0], 2, 2))
+            for weight in COMPOSED[method]:
+                P = verlet_map(weight * r, w, g) @ P
         tr = P[:, 0, 0] + P[:, 1, 1]
         det = P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] * P[:, 1, 0]
         # Jury's test: both eigenvalues of a real 2 x 2 matrix lie in the closed unit disk iff
@@ -173,11 +204,11 @@ def stable_dt_from(pp: np.ndarray, sp_ij: np.ndarray, sp_par: np.ndarray, d: int
         with np.errstate(divide="ignore"):
             h = 4.0 / (gamma + np.hypot(gamma, 2.0 * omega))
         return max(float(np.min(h)), TINY_DT)
-    if method in COMPOSED:
+    if method in COMPOSED or method in SPLIT:
         active = (omega > 0) | (gamma > 0)
         if not active.any():
             return math.inf
-        h = _composed_dt(COMPOSED[method], omega[active], gamma[active])
+        h = _composed_dt(method, omega[active], gamma[active])
         return max(float(np.min(h)), TINY_DT)
     if method not in _POLY:
         raise ValueError(f"no stability model for method {method!r}")

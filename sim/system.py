@@ -22,6 +22,7 @@ from .errors import DivergenceError
 from .forces import DampedSprings, Force, ForceField, MagneticField, ViscousDrag, Vortex
 from .kernels.fused import stage_schedule, use_streamed
 from .kernels.layout import (
+    M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
     M_IMPLICIT_EULER,
@@ -53,6 +54,7 @@ METHOD_CODES: dict[str, int] = {
     "rk4": M_RK4,
     "verlet": M_VERLET,
     "yoshida4": M_YOSHIDA4,
+    "blanes_moan4": M_BLANES_MOAN4,
     "implicit_euler": M_IMPLICIT_EULER,
     "rk45": M_RK45,
     "dop853": M_DOP853,

@@ -1,5 +1,6 @@
-"""The high-order methods: ``dop853`` (adaptive Dormand-Prince 8(5,3)) and ``yoshida4`` (Yoshida's
-4th-order composition of velocity Verlet): orders, error control, energy, collisions, batches."""
+"""The high-order methods: ``dop853`` (adaptive Dormand-Prince 8(5,3)), ``yoshida4`` (Yoshida's
+4th-order composition of velocity Verlet) and ``blanes_moan4`` (Blanes & Moan's 4th-order
+kick-drift splitting): orders, error control, energy, stability, collisions, batches."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from test_sim_convergence import cyclotron_error, fitted_order, spring_error
 
 import sim
 from sim.bench import accuracy as acc
-from sim.stability import COMPOSED, verlet_map
+from sim.stability import COMPOSED, SPLIT, split_map, verlet_map
 
 #: an error control that accepts every step: the adaptive method then steps at dt exactly
 NO_CONTROL = {"rtol": 1e30, "atol": 1e30}
@@ -205,3 +206,75 @@ def test_yoshida4_in_a_batch_is_bitwise_a_single_system() -> None:
     for b, ps in enumerate(systems):
         ps.run(0.5, 0.01, "yoshida4")
         np.testing.assert_array_equal(batch.x[b], ps.x)
+
+
+# -- blanes_moan4 --------------------------------------------------------------------------------
+
+def test_blanes_moan_coefficients() -> None:
+    kicks, drifts = SPLIT["blanes_moan4"]
+    assert sum(kicks) == pytest.approx(1.0, abs=1e-15)
+    assert sum(drifts) == pytest.approx(1.0, abs=1e-15)
+    assert kicks == kicks[::-1] and drifts == drifts[::-1]  # palindromic: time-symmetric
+
+
+def test_blanes_moan4_is_fourth_order_with_a_small_error_constant() -> None:
+    """4th order on conservative forces, with an error some 4,000x below yoshida4's at the
+    same dt (undamped spring) and 16x a halving on the nonlinear chain."""
+    dts = [2e-2 / 2**k for k in range(4)]
+    errors = [undamped_spring_error("blanes_moan4", dt) for dt in dts]
+    assert fitted_order(errors, dts) == pytest.approx(4.0, abs=0.3)
+    assert errors[0] < 1e-3 * undamped_spring_error("yoshida4", dts[0])
+    ref = free_chain()
+    ref.run(1.0, 1e-4, "rk4")
+    errs = []
+    for dt in (0.04, 0.02, 0.01):
+        ps = free_chain()
+        ps.run(1.0, dt, "blanes_moan4")
+        errs.append(acc.state_error(ps.get_state(), ref.get_state()))
+    assert fitted_order(errs, [0.04, 0.02, 0.01]) == pytest.approx(4.0, abs=0.3)
+
+
+def test_blanes_moan4_is_first_order_where_forces_depend_on_velocity() -> None:
+    """Documented: its kicks take a velocity-dependent force explicitly, at the velocity of
+    the moment, and are not symmetric in v: drag, spring damping and magnetic forces make it
+    first order (yoshida4 keeps third)."""
+    dts = [2e-2 / 2**k for k in range(4)]
+    damped = [spring_error("blanes_moan4", dt) for dt in dts]
+    assert fitted_order(damped, dts) == pytest.approx(1.0, abs=0.2)
+    cyc = [cyclotron_error("blanes_moan4", dt) for dt in [1e-2 / 2**k for k in range(4)]]
+    assert fitted_order(cyc, [1e-2 / 2**k for k in range(4)]) == pytest.approx(1.0, abs=0.2)
+
+
+def test_blanes_moan4_energy_bounded_and_beats_yoshida4_at_equal_cost() -> None:
+    """Over 100 s of the free chain the energy error stays bounded (no drift), and at equal
+    cost (7 force evaluations a step against yoshida4's 6) it is 100x smaller."""
+    errs = {}
+    for method, dt in (("yoshida4", 0.0075), ("blanes_moan4", 0.0075 * 7 / 6)):
+        ps = free_chain()
+        e0 = sim.total_energy(ps)
+        dev = []
+        for _ in range(100):
+            ps.run(1.0, dt, method)
+            dev.append(abs(sim.total_energy(ps) - e0) / e0)
+        d = np.array(dev)
+        assert d[75:].max() < 2.0 * d[:25].max() + 1e-12  # no drift
+        errs[method] = d.max()
+    assert errs["blanes_moan4"] < 0.01 * errs["yoshida4"], errs
+
+
+def test_blanes_moan4_stability_model_matches_the_kernel() -> None:
+    """The stability model's kick-drift map is the kernel's step on a damped linear spring,
+    and the bound on an undamped spring is h omega = 5.03."""
+    ps = sim.ParticleSystem([[0.0, 0.0], [1.3, 0.0]], [[0.0, 0.0], [0.4, 0.0]], [np.inf, 1.0])
+    ps.add(sim.DampedSprings([[0, 1]], ks=100.0, kd=3.0, rest=1.0))
+    ps.step(0.01, "blanes_moan4")
+    M = split_map(*SPLIT["blanes_moan4"], np.array([0.01]), np.array([10.0]),
+                  np.array([3.0]))[0]
+    np.testing.assert_allclose([ps.x[1, 0] - 1.0, ps.v[1, 0]], M @ [0.3, 0.4], rtol=1e-12)
+    spring = sim.ParticleSystem([[0.0, 0.0], [1.5, 0.0]], m=[np.inf, 1.0])
+    spring.add(sim.DampedSprings([[1, 0]], ks=100.0, kd=0.0, rest=1.0))
+    bound = spring.stable_dt("blanes_moan4")
+    assert bound * 10.0 == pytest.approx(5.027, abs=2e-3)
+    spring.run(20.0, 0.97 * bound, "blanes_moan4")
+    with pytest.raises(sim.DivergenceError):
+        spring.run(50.0, 1.03 * bound, "blanes_moan4")

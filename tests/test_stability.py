@@ -10,7 +10,7 @@ import pytest
 import sim
 from sim.bench import stability as suite
 
-EXPLICIT = ("euler", "symplectic_euler", "midpoint", "rk4", "verlet", "yoshida4")
+EXPLICIT = ("euler", "symplectic_euler", "midpoint", "rk4", "verlet", "yoshida4", "blanes_moan4")
 #: derivative evaluations per attempted step of each adaptive method (FSAL: one more at start)
 STAGE_EVALS = {"rk45": 6, "dop853": 12}
 STIFF_CASES = [c for c in suite.cases(quick=False)

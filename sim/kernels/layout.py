@@ -79,6 +79,7 @@ M_IMPLICIT_EULER = 5
 M_RK45 = 6  # adaptive: error control, see sim.kernels.steps.advance_adaptive
 M_DOP853 = 7  # adaptive, 8th order: sim.kernels.dop853
 M_YOSHIDA4 = 8  # 4th-order symplectic: three velocity Verlet steps (Yoshida's triple jump)
+M_BLANES_MOAN4 = 9  # 4th-order symplectic: Blanes & Moan's 7 kicks and 6 drifts
 
 # status codes returned by the advance kernels
 OK = 0

@@ -33,6 +33,7 @@ from . import derivative, steps
 from ._cache import KERNEL_SOURCES, source_digest
 from .forces import CALL_MIN
 from .layout import (
+    M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
     M_IMPLICIT_EULER,
@@ -46,11 +47,13 @@ from .layout import (
 
 METHOD_NAMES = {M_EULER: "euler", M_SYMPLECTIC_EULER: "symplectic_euler", M_MIDPOINT: "midpoint",
                 M_RK4: "rk4", M_VERLET: "verlet", M_IMPLICIT_EULER: "implicit_euler",
-                M_RK45: "rk45", M_DOP853: "dop853", M_YOSHIDA4: "yoshida4"}
+                M_RK45: "rk45", M_DOP853: "dop853", M_YOSHIDA4: "yoshida4",
+                M_BLANES_MOAN4: "blanes_moan4"}
 METHOD_CONSTANTS = {M_EULER: "M_EULER", M_SYMPLECTIC_EULER: "M_SYMPLECTIC_EULER",
                     M_MIDPOINT: "M_MIDPOINT", M_RK4: "M_RK4", M_VERLET: "M_VERLET",
                     M_IMPLICIT_EULER: "M_IMPLICIT_EULER", M_RK45: "M_RK45",
-                    M_DOP853: "M_DOP853", M_YOSHIDA4: "M_YOSHIDA4"}
+                    M_DOP853: "M_DOP853", M_YOSHIDA4: "M_YOSHIDA4",
+                    M_BLANES_MOAN4: "M_BLANES_MOAN4"}
 SPRING_CONSTANTS = ("NO_SPRINGS", "FEW_SPRINGS", "MANY_SPRINGS")
 _SPEC_BLOCK = re.compile(r"# SPEC BEGIN\n.*?# SPEC END\n", re.S)
 
@@ -76,8 +79,8 @@ class Spec(NamedTuple):
     @property
     def listed(self) -> bool:
         """Whether the integrator lists the step's contacts once (see ``steps.LISTS_CONTACTS``)."""
-        return self.planes and self.method in (M_MIDPOINT, M_RK4, M_VERLET, M_YOSHIDA4, M_RK45,
-                                               M_DOP853)
+        return self.planes and self.method in (M_MIDPOINT, M_RK4, M_VERLET, M_YOSHIDA4,
+                                               M_BLANES_MOAN4, M_RK45, M_DOP853)
 
     @property
     def derivative_name(self) -> str:

@@ -90,6 +90,7 @@ from .integrate import axpy, copy_flat, kick_drift, rk4_combine
 from .jit import inline_kernel, kernel
 from .layout import (
     DIVERGED,
+    M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
     M_IMPLICIT_EULER,
@@ -130,7 +131,8 @@ PLANES = True
 
 #: methods that list the contacts once per step and add the listed ones at every stage
 LISTS_CONTACTS = PLANES and (METHOD == M_MIDPOINT or METHOD == M_RK4 or METHOD == M_VERLET
-                             or METHOD == M_YOSHIDA4 or METHOD == M_RK45 or METHOD == M_DOP853)
+                             or METHOD == M_YOSHIDA4 or METHOD == M_BLANES_MOAN4
+                             or METHOD == M_RK45 or METHOD == M_DOP853)
 #: shared by every copy of a dimension: compiled once per process
 COLLIDE = collide_2d if DIM == 2 else collide_3d
 
@@ -143,6 +145,18 @@ COLLIDE = collide_2d if DIM == 2 else collide_3d
 #: step, w1 + w0 + w1 = 1, 2 w1^3 + w0^3 = 0
 YOSHIDA_W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
 YOSHIDA_W0 = 1.0 - 2.0 * YOSHIDA_W1
+
+
+#: Blanes & Moan (2002), SRKN_6^b: the kicks' and the drifts' fractions of the step, a kick
+#: first and last (palindromic, 4th order; the kicks sum to 1, and so do the drifts)
+BM_A1, BM_A2 = 0.245298957184271, 0.604872665711080
+BM_A3 = 0.5 - (BM_A1 + BM_A2)
+BM_B1, BM_B2, BM_B3 = 0.0829844064174052, 0.396309801498368, -0.0390563049223486
+BM_B4 = 1.0 - 2.0 * (BM_B1 + BM_B2 + BM_B3)
+BM_KICKS = np.array([BM_B1, BM_B2, BM_B3, BM_B4, BM_B3, BM_B2, BM_B1])
+BM_DRIFTS = np.array([BM_A1, BM_A2, BM_A3, BM_A3, BM_A2, BM_A1])
+#: the time of each kick, in fractions of the step from its start
+BM_TIMES = np.concatenate((np.zeros(1), np.cumsum(BM_DRIFTS)))
 
 
 @inline_kernel
@@ -213,6 +227,24 @@ def step(t, h, S, N, sf, nf, Wf, sc):
         verlet(t + YOSHIDA_W1 * h, YOSHIDA_W0 * h, False, A, B, S, work, lst, nc, sc)
         verlet(t + (YOSHIDA_W1 + YOSHIDA_W0) * h, YOSHIDA_W1 * h, False, B, N, S, work, lst, nc,
                sc)
+    elif METHOD == M_BLANES_MOAN4:
+        # kicks v += b h a(x, v) and drifts x += a h v in place on N, one loop (one compiled
+        # copy of the derivative); a force that depends on v sees the velocity of the moment
+        copy_flat(nf, sf)
+        for k in range(BM_KICKS.shape[0]):
+            if k == 0:
+                deriv(t, N, S, K1, h, lst, nc, sc)
+            else:
+                deriv_again(t + BM_TIMES[k] * h, N, S, K1, h, lst, nc, sc)
+            b = BM_KICKS[k] * h
+            for i in range(N.shape[0]):
+                for a in range(DIM):
+                    N[i, 1, a] += b * K1[i, 1, a]
+            if k < BM_DRIFTS.shape[0]:
+                c = BM_DRIFTS[k] * h
+                for i in range(N.shape[0]):
+                    for a in range(DIM):
+                        N[i, 0, a] += c * N[i, 1, a]
     elif METHOD == M_IMPLICIT_EULER:
         # solved in place in N; the derivative leaves f0 in fxv[0], its output is scratch
         copy_flat(nf, sf)
