@@ -10,6 +10,7 @@ REPORTS = {
     "accuracy": "sim.bench.accuracy",
     "stability": "sim.bench.stability",
     "coldstart": "sim.bench.coldstart",
+    "handwritten": "sim.bench.handwritten",
 }
 
 
