@@ -7,8 +7,9 @@ particle count ``n`` and dimension ``d``.
 
 from __future__ import annotations
 
-import copy
+import math
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 from llvmlite import ir
@@ -43,8 +44,19 @@ from .scene import PackedScene
 def _frozen(arr: np.ndarray) -> np.ndarray:
     """``arr`` (a copy the force owns) made read-only, so that a force's parameters can only
     change through a new force object, never behind the system's back."""
-    arr.flags.writeable = False
+    arr.setflags(False)  # write=False, positional: a sixth of ``arr.flags.writeable = False``
     return arr
+
+
+_T = TypeVar("_T")
+
+
+def _shallow_copy(obj: _T) -> _T:
+    """A new object of ``obj``'s class sharing its attributes (``copy.copy`` without the
+    pickling protocol's detour, a fifth of its cost)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    return new
 
 
 class Force:
@@ -89,14 +101,32 @@ class ViscousDrag(Force):
     """Linear drag f = -k v, k (kg/s) >= 0: a scalar or one value per particle."""
 
     def __init__(self, k: ArrayLike = 0.1) -> None:
-        self.k = _frozen(ck.non_negative_array("k", ck.as_array("k", k)))
+        if type(k) is float and 0.0 <= k < math.inf:  # the common case, without the checks' calls
+            self.k = _frozen(np.array(k))
+        else:
+            self.k = _frozen(ck.non_negative_array("k", ck.as_array("k", k)))
 
     def bind(self, x: np.ndarray) -> None:
-        ck.per_item("k", self.k, x.shape[0])
+        if self.k.ndim and self.k.shape != (x.shape[0],):  # k is finite: only its length can fail
+            ck.per_item("k", self.k, x.shape[0])
 
     def pack(self, scene: PackedScene) -> None:
-        scene.pp[PP_DRAG] += ck.per_item("k", self.k, scene.n)
+        scene.pp[PP_DRAG] += self.k  # a scalar or one value per particle (checked by bind)
         scene.flags[F_DRAG] = 1
+
+
+#: whether ``ks``, ``kd`` and ``rest`` are all of ``sp_par``'s rows (then a ``DampedSprings``
+#: of scalar parameters keeps them as one block, its packed ``sp_par``)
+_SPRING_BLOCK = (SP_KS, SP_KD, SP_REST) == tuple(range(SP_ROWS))
+
+
+def _links_itself(ij: np.ndarray) -> bool:
+    """Whether a pair of the few ``ij`` ``(k, 2)`` joins a particle to itself (in Python:
+    cheaper than a NumPy call for a few pairs)."""
+    for i, j in ij.tolist():
+        if i == j:
+            return True
+    return False
 
 
 class DampedSprings(Force):
@@ -114,19 +144,42 @@ class DampedSprings(Force):
     def __init__(self, pairs: ArrayLike, ks: ArrayLike = 100.0, kd: ArrayLike = 0.0,
                  rest: ArrayLike | None = None) -> None:
         ij = ck.index_array("pairs", pairs, (None, 2))  # a copy: the caller's array may change
-        if (ij[:, 0] == ij[:, 1]).any():
+        ns = ij.shape[0]
+        linked = _links_itself(ij) if ns <= ck.SMALL else bool((ij[:, 0] == ij[:, 1]).any())
+        if linked:
             s = int(np.flatnonzero(ij[:, 0] == ij[:, 1])[0])
             raise ValueError(f"pairs[{s}] links particle {ij[s, 0]} to itself; a spring must "
                              "join two different particles")
-        ns = ij.shape[0]
         self.pairs = _frozen(ij)
-        self.ks = _frozen(ck.non_negative_array("ks", ck.per_item("ks", ks, ns, what="spring")))
-        self.kd = _frozen(ck.non_negative_array("kd", ck.per_item("kd", kd, ns, what="spring")))
-        self.rest = None if rest is None else _frozen(ck.non_negative_array(
-            "rest", ck.per_item("rest", rest, ns, what="spring")))
+        #: ``ks``, ``kd`` and ``rest`` as the rows of ``sp_par`` (``None`` once one changes):
+        #: packed with one copy
+        self._par: np.ndarray | None = None
+        if (_SPRING_BLOCK and type(ks) is float and type(kd) is float and type(rest) is float
+                and 0.0 <= ks < math.inf and 0.0 <= kd < math.inf and 0.0 <= rest < math.inf):
+            # the common case, three scalars: one array, whose rows are the parameters
+            par = np.empty((SP_ROWS, ns))
+            par.T[...] = (ks, kd, rest)  # every spring's column (rows SP_KS, SP_KD, SP_REST)
+            self._par = _frozen(par)
+            self.ks, self.kd, self.rest = par[SP_KS], par[SP_KD], par[SP_REST]
+            return
+        self.ks = _frozen(ck.non_negative_per_item("ks", ks, ns, what="spring"))
+        self.kd = _frozen(ck.non_negative_per_item("kd", kd, ns, what="spring"))
+        self.rest = None if rest is None else _frozen(ck.non_negative_per_item(
+            "rest", rest, ns, what="spring"))
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickled (and copied) without the block ``_par``: a copy's parameter arrays are its
+        own, and it packs them row by row."""
+        state = self.__dict__.copy()
+        state.pop("_par", None)
+        return state
 
     def bind(self, x: np.ndarray) -> None:
         n = x.shape[0]
+        if 0 < self.pairs.size <= ck.SMALL:  # in Python: fewer NumPy calls
+            flat = self.pairs.ravel().tolist()
+            if min(flat) >= 0 and max(flat) < n:
+                return
         bad = (self.pairs < 0) | (self.pairs >= n)
         if bad.any():
             s = int(np.flatnonzero(bad.any(axis=1))[0])
@@ -138,8 +191,11 @@ class DampedSprings(Force):
         be added to several systems; otherwise self."""
         if self.rest is not None:
             return self
-        bound = copy.copy(self)
-        bound.rest = _frozen(np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1))
+        bound = _shallow_copy(self)
+        bound._par = None
+        dx = x[self.pairs[:, 0]] - x[self.pairs[:, 1]]
+        # np.linalg.norm(dx, axis=1)'s own sum, without its dispatch (a third of the cost)
+        bound.rest = _frozen(np.sqrt(np.add.reduce(dx * dx, axis=1)))
         return bound
 
     def _rest(self) -> np.ndarray:
@@ -151,24 +207,28 @@ class DampedSprings(Force):
                  rest: ArrayLike | None) -> DampedSprings:
         """A copy with the stiffness, damping and/or rest length of springs ``local`` (indices
         into this object's pairs) changed; each a scalar or one value per index, >= 0."""
-        new = copy.copy(self)
+        new = _shallow_copy(self)
+        new._par = None
         k = local.shape[0]
         for name, value in (("ks", ks), ("kd", kd), ("rest", rest)):
             if value is None:
                 continue
-            taken = ck.non_negative_array(name, ck.per_item(name, value, k, what="index"))
+            taken = ck.non_negative_per_item(name, value, k, what="index")
             arr = np.array(getattr(self, name) if name != "rest" else self._rest())
             arr[local] = taken
             setattr(new, name, _frozen(arr))
         return new
 
     def pack(self, scene: PackedScene) -> None:
-        par = np.zeros((SP_ROWS, self.pairs.shape[0]))
-        par[SP_KS] = self.ks
-        par[SP_KD] = self.kd
-        par[SP_REST] = self._rest()
-        scene.add_rows("sp_ij", self.pairs)
-        scene.add_columns("sp_par", par)
+        block = getattr(self, "_par", None)  # absent in an object pickled before it existed
+        if block is not None:
+            par = block.copy()
+        else:
+            par = np.zeros((SP_ROWS, self.pairs.shape[0]))
+            par[SP_KS] = self.ks
+            par[SP_KD] = self.kd
+            par[SP_REST] = self._rest()
+        scene.add_springs(self.pairs, par)  # par is this scene's own
 
     def potential_energy(self, x: np.ndarray, m: np.ndarray) -> float:
         length = np.linalg.norm(x[self.pairs[:, 0]] - x[self.pairs[:, 1]], axis=1)

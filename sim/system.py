@@ -7,6 +7,7 @@ and ``run`` advance the system with a named integrator in one compiled call.
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import types
@@ -126,6 +127,53 @@ def _particle_rows(indices: ArrayLike | np.ndarray, x: ArrayLike | None, v: Arra
     return idx, x_arr, v_arr
 
 
+_F64 = np.dtype(np.float64)
+_I64 = np.dtype(np.int64)
+
+#: the largest state (entries, 2 n d) whose first packed scene is allocated with the state: the
+#: allocations then cost one instead of two, and a later packing (after ``add``) leaves at most
+#: WORK_ROWS * 8 KB (the first scene's scratch) unused in the state's allocation
+_RESERVE_MAX_STATE = 1024
+_at_least_min_mass = MIN_MASS.__le__  # MIN_MASS <= m: True for inf, False for NaN
+
+
+def _initial_masses(m: ArrayLike, n: int) -> np.ndarray:
+    """The constructor's masses (kg), ``(n,)``, a copy: a scalar or one per particle, each
+    >= ``MIN_MASS`` or inf (a pinned particle)."""
+    if type(m) is float and _at_least_min_mass(m):  # the common cases, fewer NumPy calls
+        out = np.empty(n)
+        out.fill(m)
+        return out
+    if (type(m) is np.ndarray and m.dtype is _F64 and m.shape == (n,) and n <= ck.SMALL
+            and all(map(_at_least_min_mass, m.tolist()))):
+        return m.copy()
+    m_arr = ck.as_array("m", m, allow_inf=True, allowed="> 0 (inf pins a particle)")
+    if m_arr.ndim == 0:
+        m_arr = np.full(n, float(m_arr))
+    if m_arr.shape != (n,):
+        raise ValueError(f"m must be a scalar or shape ({n},), got {m_arr.shape}")
+    ok = (all(map(_at_least_min_mass, m_arr.tolist())) if n <= ck.SMALL
+          else (m_arr >= MIN_MASS).all())
+    if not ok:
+        raise ValueError(f"m must be >= {MIN_MASS:.3g} kg, the least mass whose inverse is "
+                         f"finite in float64 (inf pins a particle), got {float(m_arr.min())!r}")
+    return m_arr
+
+
+@functools.lru_cache(maxsize=1024)
+def _system_layout(n: int, d: int) -> aligned.Layout:
+    """The one allocation of a small system of ``n`` particles in ``d`` dimensions: its state,
+    control force and first packed scene's ``pp``, ``work`` and ``fxv``."""
+    return aligned.layout(2 * n * d, (n, d), *PackedScene.block_shapes(n, d))
+
+
+@functools.lru_cache(maxsize=1024)
+def _composed_kernels(code: int, dim: int, n_springs: int, planes: bool) -> types.ModuleType:
+    """``kernels(Spec.of(...))`` for a scene's composition, remembered: a new system of a
+    composition seen before finds its kernels with one look-up."""
+    return kernels(Spec.of(code, dim, n_springs, int(planes)))
+
+
 def _is_one(substeps: object) -> bool:
     """``substeps`` is the integer 1 (the default), not ``True`` or ``1.0``."""
     if type(substeps) is int:  # the common case, without the slower abstract-class checks
@@ -191,32 +239,32 @@ class ParticleSystem:
 
     def __init__(self, x: ArrayLike, v: ArrayLike | None = None, m: ArrayLike = 1.0, *,
                  t: float = 0.0, max_abs: float = DEFAULT_MAX_ABS) -> None:
-        x_arr = ck.as_array("x", x)
+        x_arr = ck.as_array("x", x, copy=False)  # copied into the state below
         if x_arr.ndim != 2 or x_arr.shape[1] not in (2, 3):
             raise ValueError(f"x must have shape (n, 2) or (n, 3), got {x_arr.shape}")
         n, d = x_arr.shape
         if n < 1:
             raise ValueError("x must hold at least one particle")
-        v_arr = np.zeros_like(x_arr) if v is None else ck.as_array("v", v, (n, d))
-        m_arr = ck.as_array("m", m, allow_inf=True, allowed="> 0 (inf pins a particle)")
-        if m_arr.ndim == 0:
-            m_arr = np.full(n, float(m_arr))
-        if m_arr.shape != (n,):
-            raise ValueError(f"m must be a scalar or shape ({n},), got {m_arr.shape}")
-        if not (m_arr >= MIN_MASS).all():
-            raise ValueError(f"m must be >= {MIN_MASS:.3g} kg, the least mass whose inverse is "
-                             f"finite in float64 (inf pins a particle), got {float(m_arr.min())!r}")
+        v_arr = None if v is None else ck.as_array("v", v, (n, d), copy=False)
+        self._m = _initial_masses(m, n)
         self.n = n
         self.dim = d
         self.state_dim = 2 * n * d
         self.t = ck.real("t", t)
         self.max_abs = ck.positive("max_abs", max_abs)
-        self._m = m_arr
-        self._y = aligned.empty(self.state_dim)
+        # one zeroed allocation for the state and the control force, and for a small system
+        # the first packed scene's arrays too (for a large one they are allocated when packed,
+        # as a later packing allocates them anew)
+        if self.state_dim <= _RESERVE_MAX_STATE:
+            self._y, self._control, *scene_blocks = aligned.carve(_system_layout(n, d))
+            self._reserve = aligned.Reserve(scene_blocks)
+        else:
+            self._y, self._control = aligned.blocks(self.state_dim, (n, d))
+            self._reserve = aligned.Reserve()
         self._Y = self._y.reshape(n, 2, d)
         self._Y[:, 0] = x_arr
-        self._Y[:, 1] = v_arr
-        self._control = aligned.zeros((n, d))
+        if v_arr is not None:
+            self._Y[:, 1] = v_arr
         self._forces: list[Force] = []
         self._planes: list[Plane] = []
         self._field: ForceField | None = None
@@ -239,6 +287,8 @@ class ParticleSystem:
             else:
                 raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
         field = self._field
+        x = self._Y[:, 0]  # the positions, read-only (as ``self.x``)
+        x.setflags(False)
         for item in flat:
             if not isinstance(item, (Force, Plane)):
                 raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
@@ -247,13 +297,13 @@ class ParticleSystem:
                     raise ValueError("a system takes one ForceField, and this one has one "
                                      "already; sum several fields in one function")
                 field = item
-            item.bind(self.x)
+            item.bind(x)
         self._field = field
         for item in flat:
             if isinstance(item, Plane):
                 self._planes.append(item)
             else:
-                self._forces.append(item.bound_to(self.x))
+                self._forces.append(item.bound_to(x))
         self._scene = None
         return self
 
@@ -268,20 +318,21 @@ class ParticleSystem:
     def packed(self) -> PackedScene:
         """The arrays the kernels read, rebuilt after ``add``."""
         if self._scene is None:
-            scene = PackedScene.empty(self._m, self.dim)
+            reserve = getattr(self, "_reserve", None)  # absent if pickled before it existed
+            scene = PackedScene.empty(self._m, self.dim,
+                                      None if reserve is None else reserve.take())
             for force in self._forces:
                 force.pack(scene)
-            for plane in self._planes:
-                scene.add_rows("planes", plane.row())
+            if self._planes:
+                scene.add_rows("planes", np.concatenate([plane.row() for plane in self._planes]))
             self._scene = scene
-            work, fxv = scene.work()
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
-                          scene.sp_ij, scene.sp_par, scene.vort, scene.planes, work, fxv)
+                          scene.sp_ij, scene.sp_par, scene.vort, scene.planes, scene.work,
+                          scene.fxv)
             # scratch of the fixed-step kernel, which steps the scene as a batch of one copy
-            self._ints, self._ts = np.zeros(5, dtype=np.int64), np.zeros(1)
+            self._ints, self._ts = np.zeros(5, _I64), np.zeros(1)
             self._modules = {}
-            blocked = scene.field == 0 and scene.vort.shape[0] == 0
-            self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
+            self._schedule: np.ndarray | None = None  # made when a streamed step needs it
         return self._scene
 
     @property
@@ -554,13 +605,17 @@ class ParticleSystem:
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
             self.packed()
+        module = self._modules.get(code) or self._kernels(code)
         if use_streamed(code, self._Y.size):
-            status, done = self._kernels(code).advance_streamed(self._Y, self.t, dt, nsteps,
-                                                                self.max_abs, self._schedule,
-                                                                *self._args)
+            if self._schedule is None:
+                scene = self.packed()
+                blocked = scene.field == 0 and scene.vort.shape[0] == 0
+                self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
+            status, done = module.advance_streamed(self._Y, self.t, dt, nsteps, self.max_abs,
+                                                   self._schedule, *self._args)
         else:
-            status, done = self._kernels(code).advance(self._Y, self.t, dt, nsteps, self.max_abs,
-                                                       self._ints, self._ts, *self._args)
+            status, done = module.advance(self._Y, self.t, dt, nsteps, self.max_abs,
+                                          self._ints, self._ts, *self._args)
         self.t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
@@ -573,8 +628,8 @@ class ParticleSystem:
         module = self._modules.get(code)
         if module is None:
             scene = self.packed()
-            module = self._modules[code] = kernels(Spec.of(code, self.dim, scene.sp_ij.shape[0],
-                                                           scene.planes.shape[0]))
+            module = self._modules[code] = _composed_kernels(
+                code, self.dim, scene.sp_ij.shape[0], scene.planes.shape[0] > 0)
         return module
 
     def _check_field(self, t: float, Y: np.ndarray, dt: float = 0.0) -> None:

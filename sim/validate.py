@@ -8,6 +8,12 @@ are refused (NumPy would turn ``True`` into 1.0, ``"2"`` into 2.0 and drop an im
 with only a warning). Checks run where a value is taken (a constructor, ``add``, a setter,
 ``reset``), never per step.
 
+Each check has a fast path for the common inputs (a Python ``float``; a list of floats; a
+float64 or int64 ndarray of at most ``SMALL`` entries of the expected shape, checked entry by
+entry in Python rather than with NumPy calls, which cost about a microsecond each however small
+the array). A fast path only ever accepts, and returns what the general path would return for
+that input; anything it does not accept goes the general way, which raises the errors.
+
 - scalars: ``real``, ``positive``, ``non_negative``, ``in_range``, ``in_unit_interval``,
   ``mass``, ``integer``, ``one_of``;
 - arrays: ``as_array`` (real, finite, a shape), ``per_item`` (a scalar or one per item),
@@ -34,6 +40,15 @@ MAX_STEPS = 2**53
 MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
 
 _F64 = np.dtype(np.float64)
+_I64 = np.dtype(np.int64)
+
+#: arrays of at most this many entries take the fast paths: their entries are checked in a
+#: Python loop over a list (about 30 ns an entry) instead of by NumPy calls (about 1 us each)
+SMALL = 64
+
+_isfinite = math.isfinite
+_isnan = math.isnan
+_below_zero = (0.0).__gt__  # 0.0 > v: True for v < 0, False for NaN (as NumPy's v < 0)
 _REAL_KINDS = "iuf"  # NumPy dtype kinds taken as real numbers: signed, unsigned, float
 _KIND_NAMES = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes",
                "M": "datetimes", "m": "timedeltas", "V": "raw bytes"}
@@ -54,10 +69,17 @@ def _scalar(x: Any) -> float | None:
     return None
 
 
+def _any(v: float) -> bool:
+    """``real``'s default test: any finite value (its fast path knows it by identity)."""
+    return True
+
+
 def real(name: str, x: Any, allowed: str = "finite",
-         ok: Callable[[float], bool] = lambda v: True) -> float:
+         ok: Callable[[float], bool] = _any) -> float:
     """``x`` as a finite float for which ``ok`` holds; the error names the ``allowed`` range."""
-    xf = _scalar(x)
+    if type(x) is float and ok is _any and _isfinite(x):
+        return x
+    xf = x if type(x) is float else _scalar(x)
     if xf is None:
         raise ValueError(f"{name} must be a real number, {allowed}; got {x!r}")
     if not (math.isfinite(xf) and ok(xf)):
@@ -67,21 +89,29 @@ def real(name: str, x: Any, allowed: str = "finite",
 
 def positive(name: str, x: Any, unit: str = "") -> float:
     """``x`` as a finite float > 0."""
+    if type(x) is float and 0.0 < x < math.inf:
+        return x
     return real(name, x, "finite and > 0" + _unit(unit), lambda v: v > 0.0)
 
 
 def non_negative(name: str, x: Any, unit: str = "") -> float:
     """``x`` as a finite float >= 0."""
+    if type(x) is float and 0.0 <= x < math.inf:
+        return x
     return real(name, x, "finite and >= 0" + _unit(unit), lambda v: v >= 0.0)
 
 
 def in_range(name: str, x: Any, lo: float, hi: float, unit: str = "") -> float:
     """``x`` as a float in the closed interval [lo, hi]."""
+    if type(x) is float and lo <= x <= hi and _isfinite(x):
+        return x
     return real(name, x, f"in [{lo:g}, {hi:g}]" + _unit(unit), lambda v: lo <= v <= hi)
 
 
 def mass(name: str, x: Any) -> float:
     """``x`` as a finite mass (kg) of at least ``MIN_MASS``, so that 1 / m is finite."""
+    if type(x) is float and MIN_MASS <= x < math.inf:
+        return x
     return real(name, x, f"finite and >= {MIN_MASS:.3g} (kg, the least mass whose inverse is "
                 "finite in float64)", lambda v: v >= MIN_MASS)
 
@@ -97,6 +127,8 @@ def _unit(unit: str) -> str:
 
 def integer(name: str, x: Any, lo: int | None = None, hi: int | None = None) -> int:
     """``x`` as an int in [lo, hi] (either end may be open); floats, even 2.0, are refused."""
+    if type(x) is int and (lo is None or x >= lo) and (hi is None or x <= hi):
+        return x
     if lo is not None and hi is not None:
         allowed = f"an integer in [{lo}, {_count(hi)}]"
     elif lo is not None:
@@ -134,15 +166,30 @@ def one_of(name: str, x: Any, choices: Iterable[Any]) -> Any:
 
 def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None,
              *, allow_inf: bool = False, allowed: str | None = None,
-             note: str = "") -> np.ndarray:
+             note: str = "", copy: bool = True) -> np.ndarray:
     """``value`` as a fresh C-contiguous float64 array, checked for type, shape and finiteness.
 
     ``shape`` entries of ``None`` match any length; ``allowed`` is the range a NaN error names
     (by default finite, or a real number or inf); ``note`` follows the shape in a shape error.
-    The result is always a copy: changing the caller's array later changes nothing here.
+    The result is a copy, so that changing the caller's array later changes nothing here;
+    with ``copy=False`` (for a value read at once and not kept) a float64 ndarray may come back
+    as it is, in whatever memory order it has.
     """
+    flat = _small_floats(value, shape)
+    if flat is not None:
+        if all(map(_isfinite, flat)) or (allow_inf and not any(map(_isnan, flat))):
+            return value.copy() if copy else value
+    elif type(value) is float:
+        if (shape is None or shape == ()) and (_isfinite(value) or (allow_inf and value == value)):
+            return np.array(value)
+    elif type(value) in (list, tuple) and len(value) <= SMALL \
+            and all(type(e) is float for e in value):  # a Python list of floats
+        if (shape is None or _fits(shape, (len(value),))) and (
+                all(map(_isfinite, value)) or (allow_inf and not any(map(_isnan, value)))):
+            return np.array(value)
     if type(value) is np.ndarray and value.dtype == _F64 and value.shape == shape:
-        arr = np.array(value, order="C")  # the common case: a float64 array of the very shape
+        # a float64 array of the very shape
+        arr = np.array(value, order="C") if copy else value
     else:
         arr = _real_array(name, value)
         if shape is not None:
@@ -163,6 +210,37 @@ def as_array(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None =
         if inf.any():
             raise ValueError(f"{name} must be finite, got inf{_where(arr, inf)}")
     return arr
+
+
+def _fits(shape: tuple[int | None, ...], actual: tuple[int, ...]) -> bool:
+    """Whether an array's ``actual`` shape is ``shape`` (``None`` entries: any length)."""
+    if actual == shape:
+        return True
+    if len(actual) != len(shape):
+        return False
+    i = 0
+    for s in shape:  # an index, not zip: half the cost on these short tuples
+        if s is not None and s != actual[i]:
+            return False
+        i += 1
+    return True
+
+
+def _small_floats(value: object, shape: tuple[int | None, ...] | None) -> list[float] | None:
+    """The entries of ``value`` as a flat list if it is a float64 ndarray (not a subclass) of
+    at most ``SMALL`` entries and of ``shape`` (``None``: any), the fast paths' input; else
+    ``None``."""
+    if (type(value) is np.ndarray and value.dtype is _F64 and value.size <= SMALL
+            and (shape is None or _fits(shape, value.shape))):
+        return value.ravel().tolist()
+    return None
+
+
+def _filled(count: int, x: float) -> np.ndarray:
+    """``np.full(count, x)`` for a float ``x``, at a third of its cost."""
+    out = np.empty(count)
+    out.fill(x)
+    return out
 
 
 def _shape_text(shape: tuple[int | None, ...]) -> str:
@@ -206,6 +284,17 @@ def _where(arr: np.ndarray, bad: np.ndarray) -> str:
 def per_item(name: str, value: ArrayLike, count: int, *, what: str = "particle") -> np.ndarray:
     """A finite scalar broadcast to ``(count,)``, or an array of exactly ``count`` finite
     values (a copy)."""
+    if type(value) is float:
+        if _isfinite(value):
+            return _filled(count, value)
+    else:
+        flat = _small_floats(value, None)
+        if flat is not None and all(map(_isfinite, flat)):
+            assert isinstance(value, np.ndarray)
+            if value.ndim == 0:
+                return _filled(count, flat[0])
+            if value.shape == (count,):
+                return value.copy()
     arr = as_array(name, value, allow_inf=True, allowed="finite")
     if arr.ndim == 0:
         arr = np.full(count, float(arr))
@@ -219,9 +308,21 @@ def per_item(name: str, value: ArrayLike, count: int, *, what: str = "particle")
 
 def non_negative_array(name: str, arr: np.ndarray) -> np.ndarray:
     """``arr`` unchanged if every entry is >= 0."""
+    if arr.dtype is _F64 and arr.size <= SMALL:
+        if not any(map(_below_zero, arr.ravel().tolist())):
+            return arr
     if (arr < 0).any():
         raise ValueError(f"{name} must be >= 0, got {float(np.min(arr))!r}")
     return arr
+
+
+def non_negative_per_item(name: str, value: ArrayLike, count: int, *,
+                          what: str = "particle") -> np.ndarray:
+    """``non_negative_array(name, per_item(name, value, count, what=what))``: a finite scalar
+    >= 0 broadcast to ``(count,)``, or ``count`` such values (a copy)."""
+    if type(value) is float and 0.0 <= value < math.inf:
+        return _filled(count, value)
+    return non_negative_array(name, per_item(name, value, count, what=what))
 
 
 def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
@@ -233,6 +334,19 @@ def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
     array may then come back as it is). An empty list is taken whatever its dtype (``[]`` is
     float64 to NumPy).
     """
+    if (type(value) is np.ndarray and value.dtype is _I64 and 0 < value.size <= SMALL
+            and _fits(shape, value.shape)):
+        if count is not None:
+            flat = value.ravel().tolist()
+            if not (min(flat) >= 0 and max(flat) < count):
+                return _checked_indices(name, value, shape, count, copy)
+        return value.copy() if copy or not value.flags.c_contiguous else value
+    return _checked_indices(name, value, shape, count, copy)
+
+
+def _checked_indices(name: str, value: ArrayLike, shape: tuple[int | None, ...],
+                     count: int | None, copy: bool) -> np.ndarray:
+    """``index_array`` for any input (its general path, which raises its errors)."""
     raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
     if raw.size == 0:
         raw = np.zeros([0 if s is None else s for s in shape], dtype=np.int64)
@@ -285,6 +399,7 @@ __all__ = [
     "mass",
     "non_negative",
     "non_negative_array",
+    "non_negative_per_item",
     "one_of",
     "per_item",
     "positive",

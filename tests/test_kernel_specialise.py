@@ -79,7 +79,7 @@ def test_a_copy_sets_the_constants_of_its_composition_and_nothing_else(method: i
     text = spec.source()
     block = text[text.index("# SPEC BEGIN"):text.index("# SPEC END")]
     assert f"DIM = {dim}\n" in block and "PLANES = True\n" in block
-    assert "import (contacts_of, deriv, deriv_again, deriv_all)" in block
+    assert "import (contacts_of, deriv, deriv_again, deriv_all, deriv_stage)" in block
     assert specialise._module_name(spec.derivative_name) in block
     # the rest of the file is the template's, unchanged
     template = specialise._TEMPLATES["steps"]

@@ -8,12 +8,16 @@ timed in turn, round by round, so that the shared machine's busy spells hit them
 - the wall time of one ``step`` call on a one-particle scene (Python overhead included);
 - what a scene pays for what it has: gravity only, gravity + floor, the full chain scene;
 - the first-call time (import + build + first step) in a fresh process with a cold and a warm
-  numba cache.
+  numba cache;
+- the fixed cost of a small scene (``fixed_cost``): building a two-particle spring scene and a
+  one-particle projectile (accuracy problems 1 and 3), their first ``run``, and a warm ``step``,
+  in us, timed with cold and with warm caches. ``--fixed-cost`` prints only that table.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import statistics
 import subprocess
@@ -27,7 +31,8 @@ from numba import njit
 
 import sim
 from sim import aligned
-from sim.bench.timing import interleaved, paired_ratio
+from sim.bench.accuracy import problems
+from sim.bench.timing import K, interleaved, paired_ratio
 
 
 def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
@@ -141,11 +146,143 @@ def first_call_seconds(cache_dir: str | None) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+#: the fixed-cost table's rows: what each timer times (all in one process, kernels compiled)
+FIXED_COST_ROWS = {
+    "build": "construction (ParticleSystem + add)",
+    "build+rk4": "construction + first run(1e-3, 1e-3, 'rk4')",
+    "rk45 fixed": "construction + first run(T, dt, 'rk45') - the same run warm",
+    "warm step": "warm step(1e-3, 'rk4')",
+}
+#: the scenes of the fixed-cost table: accuracy problems 1 and 3 (build, T and dt_max of each)
+FIXED_COST_SCENES = {"1": "spring pair (n=2)", "3": "projectile (n=1)"}
+RK45_TOLERANCES = {"rtol": 1e-6, "atol": 1e-9}
+
+
+def fixed_cost_timers(build: Callable[[], sim.ParticleSystem], T: float,
+                      dt: float) -> dict[str, Callable[[], float]]:
+    """Timers (each returns seconds) of the fixed-cost rows for the scene ``build`` makes; the
+    rk45 run covers ``T`` s from a first step of ``dt`` s. The ``"rk45 warm"`` timer runs the
+    same rk45 run on a system that has been packed by a run of zero duration (which leaves its
+    state, time and first step as they were): the run's physics alone."""
+    warm = build()
+    warm.run(1e-3, 1e-3, "rk4")
+
+    def build_only() -> float:
+        t0 = time.perf_counter()
+        build()
+        return time.perf_counter() - t0
+
+    def build_rk4() -> float:
+        t0 = time.perf_counter()
+        build().run(1e-3, 1e-3, "rk4")
+        return time.perf_counter() - t0
+
+    def build_rk45() -> float:
+        t0 = time.perf_counter()
+        build().run(T, dt, "rk45", **RK45_TOLERANCES)
+        return time.perf_counter() - t0
+
+    def rk45_warm() -> float:
+        ps = build()
+        ps.run(0.0, dt, "rk45", **RK45_TOLERANCES)
+        t0 = time.perf_counter()
+        ps.run(T, dt, "rk45", **RK45_TOLERANCES)
+        return time.perf_counter() - t0
+
+    def warm_step() -> float:
+        t0 = time.perf_counter()
+        warm.step(1e-3, "rk4")
+        return time.perf_counter() - t0
+
+    return {"build": build_only, "build+rk4": build_rk4, "rk45 first": build_rk45,
+            "rk45 warm": rk45_warm, "warm step": warm_step}
+
+
+def warm_rk45_matches_fresh(build: Callable[[], sim.ParticleSystem], T: float,
+                            dt: float) -> bool:
+    """Whether the fixed-cost table's warm rk45 run gives bitwise the state and step counts of a
+    fresh system's first run (so that their difference is the fixed cost alone)."""
+    fresh, warm = build(), build()
+    fresh.run(T, dt, "rk45", **RK45_TOLERANCES)
+    warm.run(0.0, dt, "rk45", **RK45_TOLERANCES)
+    warm.run(T, dt, "rk45", **RK45_TOLERANCES)
+    return (np.array_equal(fresh.get_state(), warm.get_state())
+            and fresh.last_run_stats == warm.last_run_stats)
+
+
+#: how the fixed-cost table times its rows: one call of each timer in turn per round (the other
+#: rows' code then fills the caches in between, as when a system is built among other work), or
+#: runs of ``WARM_RUN`` calls of each (as when many systems are built in a loop)
+FIXED_COST_MODES = {"cold": 1, "warm": 10}
+WARM_RUN = FIXED_COST_MODES["warm"]
+
+
+def _timed_in_runs(timers: dict[K, Callable[[], float]], calls: int,
+                   run: int) -> dict[K, list[float]]:
+    """Every timer's result over ``calls`` calls: each round calls every timer ``run`` times in
+    a row, the timers in turn (as ``interleaved``, after one round of warm-up)."""
+    out: dict[K, list[float]] = {key: [] for key in timers}
+    for rep in range(-(-calls // run) + 1):
+        for key, timed in timers.items():
+            values = [timed() for _ in range(run)]
+            if rep:
+                out[key].extend(values)
+    return out
+
+
+def fixed_cost(repeats: int = 2000, run: int = 1) -> dict[str, dict[str, float]]:
+    """The fixed-cost table, in us: per scene of ``FIXED_COST_SCENES``, the median of each row
+    of ``FIXED_COST_ROWS`` over ``repeats`` calls, timed in runs of ``run`` consecutive calls
+    of a timer, the timers of both scenes in turn each round (``FIXED_COST_MODES``). The rk45
+    row is the median of the differences first run - warm run, call by call."""
+    chosen = {p.key: p for p in problems() if p.key in FIXED_COST_SCENES}
+    timers: dict[tuple[str, str], Callable[[], float]] = {}
+    for key, prob in chosen.items():
+        if not warm_rk45_matches_fresh(prob.build, prob.T, prob.dt_max):
+            raise RuntimeError(f"problem {key}: a warm rk45 run differs from a fresh one")
+        for row, timed in fixed_cost_timers(prob.build, prob.T, prob.dt_max).items():
+            timers[key, row] = timed
+    gc.collect()
+    table = _timed_in_runs(timers, repeats, run)
+    out: dict[str, dict[str, float]] = {}
+    for key in chosen:
+        us = {row: [1e6 * s for s in table[key, row]] for row in
+              ("build", "build+rk4", "rk45 first", "rk45 warm", "warm step")}
+        out[key] = {
+            "build": statistics.median(us["build"]),
+            "build+rk4": statistics.median(us["build+rk4"]),
+            "rk45 fixed": statistics.median(a - b for a, b in zip(us["rk45 first"],
+                                                                   us["rk45 warm"], strict=True)),
+            "warm step": statistics.median(us["warm step"]),
+        }
+    return out
+
+
+def print_fixed_cost(repeats: int) -> None:
+    """Print ``fixed_cost(repeats, run)`` of both ``FIXED_COST_MODES`` as one table."""
+    tables = {mode: fixed_cost(repeats, run) for mode, run in FIXED_COST_MODES.items()}
+    print(f"Fixed cost of a small scene (us, medians of {repeats} calls; kernels compiled). "
+          "cold: one call of each row in turn; warm: runs of "
+          f"{WARM_RUN} calls of each row")
+    columns = [(key, mode) for key in FIXED_COST_SCENES for mode in FIXED_COST_MODES]
+    print(f"{'':<62}" + "".join(f"{FIXED_COST_SCENES[key]:>20}" for key in FIXED_COST_SCENES))
+    print(f"{'':<62}" + "".join(f"{mode:>10}" for _, mode in columns))
+    for row, text in FIXED_COST_ROWS.items():
+        print(f"  {text:<60}" + "".join(f"{tables[mode][key][row]:>10.1f}"
+                                        for key, mode in columns))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.bench speed", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
+    parser.add_argument("--fixed-cost", action="store_true",
+                        help="print only the fixed-cost table of a small scene")
     args = parser.parse_args(argv)
+    fixed_repeats = 2000  # each round takes well under a millisecond
+    if args.fixed_cost:
+        print_fixed_cost(fixed_repeats)
+        return 0
     # many short samples (10-30 ms each for RK4), interleaved (sim.bench.timing): the medians
     # then ignore the machine's busy spells
     repeats = 5 if args.quick else 21
@@ -204,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
         warm = first_call_seconds(tmp)
     print(f"  cold numba cache  {cold:7.2f}")
     print(f"  warm numba cache  {warm:7.2f}")
+
+    print()
+    print_fixed_cost(fixed_repeats)
     return 0
 
 
