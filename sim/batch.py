@@ -36,6 +36,7 @@ from .system import (
     _masses,
     _particle_rows,
     _write_masses,
+    check_friction,
 )
 from .threads import available_cores, pool
 
@@ -355,6 +356,7 @@ class BatchSystem:
         owner = self._owner
         if owner is not None:
             self.t[0] = owner.t
+        check_friction(code, self._arrays[8])
         step = self._kernels(code).advance_batch
         if self._one_thread:  # the common case first: a single env, or a serial batch
             whole, taken = self._whole

@@ -33,6 +33,7 @@ from .kernels.layout import (
     M_SYMPLECTIC_EULER,
     M_VERLET,
     M_YOSHIDA4,
+    PL_KF,
     PP_DRAG,
     PP_M,
     PP_MINV,
@@ -79,6 +80,19 @@ def _method_code(method: str) -> int:
     if code is None:
         raise ValueError(f"unknown method {method!r}; choose one of sim.METHODS = {METHODS}")
     return code
+
+
+def check_friction(code: int, planes: np.ndarray) -> None:
+    """Refuse ``yoshida4`` on planes with friction (``planes`` ``(..., PL_COLS)``, a system's or
+    a batch's): its middle Verlet step runs backwards in time (w0 = -1.70 h), where Coulomb
+    friction, which opposes the sliding velocity, speeds a sliding particle up instead of
+    stopping it (a particle sliding to rest kept 0.06 m/s). Called before each of its runs."""
+    if code == M_YOSHIDA4 and planes.size and (planes[..., PL_KF] > 0.0).any():
+        raise ValueError(
+            "method='yoshida4' cannot take a plane with friction > 0: its middle Verlet step "
+            "runs backwards in time (w0 = -1.70 h), where Coulomb friction speeds a sliding "
+            "particle up. Set the planes' friction to 0 (set_planes), or use blanes_moan4, "
+            "verlet or rk4")
 
 
 def _masses(indices: ArrayLike, m: ArrayLike, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -605,6 +619,8 @@ class ParticleSystem:
     def _advance(self, dt: float, nsteps: int, code: int, method: str) -> None:
         if self._scene is None:
             self.packed()
+        if code == M_YOSHIDA4:
+            check_friction(code, self._args[8])
         module = self._modules.get(code) or self._kernels(code)
         if use_streamed(code, self._Y.size):
             if self._schedule is None:

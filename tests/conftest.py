@@ -21,6 +21,12 @@ EXPLICIT_ORDERS: dict[str, int] = {
 DIMS = (2, 3)
 
 
+def refuses_friction(ps: sim.ParticleSystem, method: str) -> bool:
+    """Whether ``method`` refuses ``ps``'s scene: yoshida4 takes no plane with friction
+    (``sim.system.check_friction``)."""
+    return method == "yoshida4" and any(p.friction > 0.0 for p in ps.planes)
+
+
 def flat_advance(ps: sim.ParticleSystem, dt: float, nsteps: int, method: str
                  ) -> tuple[int, int]:
     """``nsteps`` steps of ``dt`` of ``method`` with the flat (not streamed) kernels compiled for

@@ -11,19 +11,19 @@ from sim.kernels.layout import PP_DRAG, SP_KS
 from sim.threads import available_cores
 
 
-def chain(n: int = 6, ks: float = 200.0) -> sim.ParticleSystem:
+def chain(n: int = 6, ks: float = 200.0, friction: float = 0.5) -> sim.ParticleSystem:
     x = np.stack([np.arange(n) * 0.1, np.zeros(n)], axis=1)
     ps = sim.ParticleSystem(x, m=0.1)
     pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
     ps.add(sim.Gravity((0.0, -9.81)), sim.ViscousDrag(0.05),
            sim.DampedSprings(pairs, ks, 0.5), sim.ControlForce(),
-           sim.Plane((0.0, 0.0), (0.0, 1.0), 0.3, 0.5))
+           sim.Plane((0.0, 0.0), (0.0, 1.0), 0.3, friction))
     return ps
 
 
-def randomised(B: int, seed: int = 0, **kw: int | None) -> BatchSystem:
+def randomised(B: int, seed: int = 0, friction: float = 0.5, **kw: int | None) -> BatchSystem:
     rng = np.random.default_rng(seed)
-    bs = BatchSystem(chain(), B, **kw)
+    bs = BatchSystem(chain(friction=friction), B, **kw)
     bs.Y[:, :, 1] = rng.normal(size=bs.Y[:, :, 1].shape)
     bs.ctrl[:] = rng.normal(size=bs.ctrl.shape)
     bs.pp[:, PP_DRAG] = rng.uniform(0.0, 0.2, size=(B, 1))
@@ -33,10 +33,11 @@ def randomised(B: int, seed: int = 0, **kw: int | None) -> BatchSystem:
 
 @pytest.mark.parametrize("method", FIXED_STEP_METHODS)
 def test_batch_equals_single_systems(method: str) -> None:
-    bs = randomised(5)
+    friction = 0.0 if method == "yoshida4" else 0.5  # yoshida4 refuses friction
+    bs = randomised(5, friction=friction)
     singles = []
     for b in range(5):
-        ps = chain()
+        ps = chain(friction=friction)
         ps.set_state(bs.Y[b].ravel())
         ps.set_control(bs.ctrl[b])
         ps.packed().pp[...] = bs.pp[b]

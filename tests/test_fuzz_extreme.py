@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import refuses_friction
 from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 
@@ -407,6 +408,8 @@ def do_call(ps: sim.ParticleSystem, case: Case, call: Call) -> tuple[str, float]
     budget = LARGE_STEP_BUDGET if case.scene.large else STEP_BUDGET
     kwargs = dict(call.kwargs)
     k, refusal = substep_count(ps, method, dt, kwargs.get("substeps", 1))
+    if not refusal and refuses_friction(ps, method):
+        refusal = "friction"
     kind = call.kind
     if kind == "run":
         outer = call.steps
@@ -439,6 +442,7 @@ def do_call(ps: sim.ParticleSystem, case: Case, call: Call) -> tuple[str, float]
         assert refusal, f"unexpected ValueError: {msg}"
         assert refusal != "cap" or "substeps" in msg, msg
         assert refusal != "unstable" or "unstable" in msg, msg
+        assert refusal != "friction" or "friction" in msg, msg
         assert ps.t == t0
         assert_finite(ps, "after a refused call")
         return "ValueError", ps.t
@@ -476,6 +480,10 @@ def check_batch(case: Case) -> None:
     h = case.dt / k
     nsteps = int(min(max(call.steps, 1.0) * k, STEP_BUDGET))
     batch = BatchSystem(ps, case.batch)
+    if refuses_friction(ps, case.method):
+        with pytest.raises(ValueError, match="friction"):
+            batch.advance(h, nsteps, case.method)
+        return
     batch.ctrl[:] = ps.control  # a batch starts with zero control
     for b in range(1, case.batch):
         batch.reset_copy(b, ps.x, ps.v * (1.0 + 10.0 * b) + b, ps.t)

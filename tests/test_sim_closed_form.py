@@ -11,6 +11,8 @@ from conftest import DIMS, EXPLICIT_ORDERS, random_unit
 import sim
 
 G = 9.81
+#: the methods that take Coulomb friction (yoshida4 refuses it: see test_yoshida4_refuses_friction)
+FRICTION_METHODS = tuple(m for m in sim.METHODS if m != "yoshida4")
 
 
 def down(d: int, g: float = G) -> np.ndarray:
@@ -209,7 +211,7 @@ def test_bounce_apex_ratio(method: str, kr: float) -> None:
     assert apex / h0 == pytest.approx(kr**2, rel=tol)
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", FRICTION_METHODS)
 @pytest.mark.parametrize("d", DIMS)
 def test_resting_contact_neither_sinks_nor_jitters(method: str, d: int) -> None:
     x0 = np.zeros((2, d))
@@ -236,7 +238,7 @@ def test_bounce_settles_into_resting_contact(method: str) -> None:
     np.testing.assert_array_equal(ps.get_state(), [0.0, 0.0, 0.0, 0.0])
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", FRICTION_METHODS)
 def test_dropped_sliding_particle_feels_friction(method: str) -> None:
     """Dropped onto a floor with friction while moving sideways, it must come to rest: once
     the bounces die out it is in resting contact and friction stops it."""
@@ -248,7 +250,7 @@ def test_dropped_sliding_particle_feels_friction(method: str) -> None:
     np.testing.assert_array_equal(ps.v[0], 0.0)
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", FRICTION_METHODS)
 @pytest.mark.parametrize("d", DIMS)
 def test_sliding_friction_slows_and_stops(method: str, d: int) -> None:
     mu, v0, dt = 0.5, 2.0, 0.005
@@ -296,7 +298,7 @@ def test_incline_static_and_kinetic_friction(method: str, mu: float) -> None:
         assert ps.x[0] @ n == pytest.approx(0.0, abs=1e-9)  # stays on the plane
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", FRICTION_METHODS)
 def test_box_3d_keeps_particles_inside(method: str) -> None:
     rng = np.random.default_rng(4)
     lo, hi = np.array([-1.0, 0.0, -0.5]), np.array([1.0, 2.0, 0.5])
@@ -327,3 +329,21 @@ def test_fast_particle_does_not_tunnel(method: str, d: int) -> None:
     for _ in range(20):
         ps.step(0.01, method)
         assert ps.x[0, -1] >= 0.0
+
+
+def test_yoshida4_refuses_friction() -> None:
+    """Its middle Verlet step runs backwards in time, where Coulomb friction would speed a
+    sliding particle up: a system or batch with friction refuses it, naming friction, and
+    keeps its state; with the friction set to 0 it runs."""
+    ps = sim.ParticleSystem([[0.0, 0.0]], [[2.0, 0.0]]).add(
+        sim.Gravity((0.0, -G)), floor(2, friction=0.5))
+    before = ps.get_state()
+    with pytest.raises(ValueError, match=r"yoshida4.*friction"):
+        ps.run(0.1, 0.01, "yoshida4")
+    np.testing.assert_array_equal(ps.get_state(), before)
+    batch = sim.BatchSystem(ps, 2)
+    with pytest.raises(ValueError, match=r"yoshida4.*friction"):
+        batch.advance(0.01, 1, "yoshida4")
+    ps.set_planes(friction=0.0)
+    ps.run(0.1, 0.01, "yoshida4")
+    assert ps.v[0, 0] == pytest.approx(2.0, abs=1e-12)  # frictionless: it slides on

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import DIMS, EXPLICIT_ORDERS, assert_finite_state, random_scene
+from conftest import DIMS, EXPLICIT_ORDERS, assert_finite_state, random_scene, refuses_friction
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -53,6 +53,8 @@ def test_pinned_particles_never_move(d: int, method: str) -> None:
     ps2.add(list(ps.planes))
     ps2.set_control(ps.control)
     ps2.add(sim.Plane(x[3], np.eye(d)[0]))  # a plane through a pinned particle
+    if refuses_friction(ps2, method):
+        ps2.set_planes(friction=0.0)  # yoshida4 takes no friction
     pinned = ~np.isfinite(ps2.m)
     x_pinned = ps2.x[pinned].copy()
     moved = False
@@ -204,6 +206,11 @@ def test_random_scenes_never_produce_nan(case: tuple[sim.ParticleSystem, str, fl
     before = ps.get_state()
     # a random scene can be too stiff or discontinuous for rk45: keep its step budget small
     budget = {"max_steps": 20_000} if method in sim.ADAPTIVE_METHODS else {}
+    if refuses_friction(ps, method):
+        with pytest.raises(ValueError, match="friction"):
+            ps.run(nsteps * dt, dt, method, **budget)
+        np.testing.assert_array_equal(ps.get_state(), before)
+        return
     try:
         ps.run(nsteps * dt, dt, method, **budget)
     except sim.DivergenceError as err:

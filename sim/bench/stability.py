@@ -1,7 +1,8 @@
 """Stability suite: ``python -m sim.bench stability [--quick] [--out DIR]``.
 
 Every case runs with every method at the case's step and records the outcome: ``stable``,
-``diverged`` (raised ``DivergenceError``), ``wrong`` (finite but physically wrong, reason given) or
+``diverged`` (raised ``DivergenceError``), ``wrong`` (finite but physically wrong, reason given),
+``refused`` (the method refuses the scene with a ``ValueError``: yoshida4 with friction) or
 ``NaN`` (a non-finite state without an error: never expected), and the energy growth
 (E_end - E0) / |E0|. Beside it: the largest step that stays bounded (see ``bounded``) found by
 bisection, and ``ps.stable_dt`` (the estimate). Prints a
@@ -206,6 +207,8 @@ def run_case(case: Case, method: str, dt: float | None = None) -> dict[str, obje
     kwargs = {"rtol": 1e-6, "atol": 1e-9} if method in sim.ADAPTIVE_METHODS else {}
     try:
         ps.run(case.duration, dt, method, **kwargs)
+    except ValueError as exc:  # a method that refuses the scene (yoshida4 with friction)
+        return {"outcome": "refused", "growth": math.nan, "reason": str(exc).split(":")[0]}
     except sim.DivergenceError:
         if not np.isfinite(ps.get_state()).all():
             return {"outcome": "NaN", "growth": math.nan, "reason": "non-finite after error"}
@@ -229,7 +232,7 @@ def bounded(case: Case, method: str, dt: float, steps: int = 2000) -> bool:
     e0 = sim.total_energy(ps)
     try:
         ps.run(min(case.duration, steps * dt), dt, method)
-    except sim.DivergenceError:
+    except (sim.DivergenceError, ValueError):
         return False
     finite = bool(np.isfinite(ps.get_state()).all())
     return finite and sim.total_energy(ps) <= e0 + 10.0 * abs(e0) + 1e-12
@@ -262,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     os.makedirs(args.out, exist_ok=True)
     methods = list(sim.METHODS)
     rows = []
-    short = {"stable": "ok", "diverged": "DIV", "wrong": "WRONG", "NaN": "NaN!"}
+    short = {"stable": "ok", "diverged": "DIV", "wrong": "WRONG", "NaN": "NaN!",
+             "refused": "n/a"}
     print("outcome at the case's dt / largest stable dt found by bisection (estimate from "
           "stable_dt in brackets)\n")
     print(f"{'case':<28}{'dt':>7}" + "".join(f"{m:>22}" for m in methods))
@@ -305,17 +309,19 @@ def _plot(rows: list[dict[str, object]], methods: list[str], path: str) -> None:
         print("matplotlib not installed: no PNG")
         return
     names = list(dict.fromkeys(str(r["case"]) for r in rows))
-    colour = {"stable": 0, "wrong": 1, "diverged": 2, "NaN": 3}
+    colour = {"stable": 0, "wrong": 1, "diverged": 2, "NaN": 3, "refused": 4}
     grid = np.zeros((len(names), len(methods)))
     for r in rows:
         grid[names.index(str(r["case"])), methods.index(str(r["method"]))] = colour[
             str(r["outcome"])]
     fig, ax = plt.subplots(figsize=(9, 0.35 * len(names) + 1.5))
-    cmap = matplotlib.colors.ListedColormap(["#4caf50", "#ffb300", "#e53935", "#000000"])
-    ax.imshow(grid, cmap=cmap, vmin=0, vmax=3, aspect="auto")
+    cmap = matplotlib.colors.ListedColormap(["#4caf50", "#ffb300", "#e53935", "#000000",
+                                             "#bdbdbd"])
+    ax.imshow(grid, cmap=cmap, vmin=0, vmax=4, aspect="auto")
     ax.set_xticks(range(len(methods)), methods, rotation=30, ha="right")
     ax.set_yticks(range(len(names)), names)
-    ax.set_title("stable (green) / wrong (amber) / DivergenceError (red) / NaN (black)")
+    ax.set_title("stable (green) / wrong (amber) / DivergenceError (red) / NaN (black) / "
+                 "refused (grey)")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
