@@ -689,7 +689,8 @@ def plot(prob: Problem, points: Sequence[Point], path: Path, footer: str,
 
 
 def _energy_panel(prob: Problem, dt: float) -> Callable[[Axes], None]:
-    shown = [m for m in ("symplectic_euler", "verlet", "rk4") if m in sim.METHODS]
+    shown = [m for m in ("symplectic_euler", "verlet", "yoshida4", "blanes_moan4", "rk4")
+             if m in sim.METHODS]
     series = energy_series(prob, shown, dt)
 
     def draw(ax: Axes) -> None:
