@@ -54,6 +54,17 @@ def test_dop853_is_eighth_order_at_fixed_steps() -> None:
     assert min(errors) > 1e-13  # the sweep stays above round-off
 
 
+@pytest.mark.parametrize(("method", "order", "dts"), [
+    ("rk45", 5, [1 / 40, 1 / 56, 1 / 80, 1 / 113]),
+    ("dop853", 8, [1 / 20, 1 / 28, 1 / 40]),
+])
+def test_adaptive_methods_have_their_order_at_fixed_steps(method: str, order: int,
+                                                          dts: list[float]) -> None:
+    """Every step accepted, on the undamped spring: rk45's 5th and dop853's 8th order."""
+    errors = [undamped_spring_error(method, dt, **NO_CONTROL) for dt in dts]
+    assert fitted_order(errors, dts) == pytest.approx(order, abs=0.2)
+
+
 def test_dop853_order_on_velocity_dependent_force() -> None:
     """The magnetic force depends on v: dop853 keeps its order there too (cyclotron)."""
     dts = [1 / 8, 1 / 11, 1 / 16, 1 / 22]
