@@ -20,6 +20,17 @@ EXPLICIT_ORDERS: dict[str, int] = {
 
 DIMS = (2, 3)
 
+#: the higher-order methods, which have tests of their own (tests/test_sim_high_order.py,
+#: tests/test_stability.py): the generic sweeps over every method take them only with -m slow,
+#: since each scene composition they would compile costs the default suite 5-10 s
+HIGH_ORDER = ("yoshida4", "blanes_moan4", "dop853")
+DEFAULT_METHODS = tuple(m for m in sim.METHODS if m not in HIGH_ORDER)
+
+
+def swept(methods: tuple[str, ...] = sim.METHODS) -> list[object]:
+    """``methods`` as a parametrize list, the ``HIGH_ORDER`` ones marked slow."""
+    return [pytest.param(m, marks=pytest.mark.slow) if m in HIGH_ORDER else m for m in methods]
+
 
 def refuses_friction(ps: sim.ParticleSystem, method: str) -> bool:
     """Whether ``method`` refuses ``ps``'s scene: yoshida4 takes no plane with friction

@@ -18,6 +18,16 @@ from sim.bench import handwritten as hw
 
 DT = 1e-2   # s: 100 steps are 1 s, long enough for bounces on the floor
 STEPS = 100
+#: the cases the default suite checks (every hand kernel compiles on its own: all of them take
+#: ~40 s cold); the others run with ``-m slow``
+DEFAULT_RK4 = {("gravity+drag+springs+floor", 2), ("gravity+drag+springs+floor", 3)}
+DEFAULT_FUSED = {("gravity", 2)}
+
+
+def cases(keys: list[str], default: set[tuple[str, int]]) -> list[object]:
+    """(key, d) for every composition and dimension, the ones outside ``default`` slow."""
+    return [(key, d) if (key, d) in default else pytest.param(key, d, marks=pytest.mark.slow)
+            for key in keys for d in (2, 3)]
 
 
 def assert_same_state(x: np.ndarray, v: np.ndarray, ps: sim.ParticleSystem) -> None:
@@ -40,8 +50,7 @@ def run_both(key: str, n: int, d: int, fused: bool = False
     return hs, ps
 
 
-@pytest.mark.parametrize("d", [2, 3])
-@pytest.mark.parametrize("key", list(hw.COMPOSITIONS))
+@pytest.mark.parametrize(("key", "d"), cases(list(hw.COMPOSITIONS), DEFAULT_RK4))
 def test_hand_written_rk4_matches_the_project(key: str, d: int) -> None:
     hs, ps = run_both(key, 8, d)
     assert_same_state(hs.x, hs.v, ps)
@@ -49,8 +58,7 @@ def test_hand_written_rk4_matches_the_project(key: str, d: int) -> None:
     assert not np.allclose(hs.x, x0) and not np.allclose(hs.v, v0)  # something moved
 
 
-@pytest.mark.parametrize("d", [2, 3])
-@pytest.mark.parametrize("key", hw.PARTICLE_LOCAL)
+@pytest.mark.parametrize(("key", "d"), cases(list(hw.PARTICLE_LOCAL), DEFAULT_FUSED))
 def test_fused_rk4_matches_the_project(key: str, d: int) -> None:
     hs, ps = run_both(key, 8, d, fused=True)
     assert_same_state(hs.x, hs.v, ps)
@@ -93,6 +101,7 @@ def test_hand_written_dop853_takes_the_projects_steps() -> None:
         assert acc.state_error(y, prob.answer()) < 1e3 * rtol
 
 
+@pytest.mark.slow  # compiles every 2-D hand kernel
 def test_report_runs_quick(capsys: pytest.CaptureFixture[str]) -> None:
     """The report's table code on a tiny measurement (one size, one round)."""
     res, _ = hw.measure_compositions([2], [8], 1, 1e-3)

@@ -74,7 +74,8 @@ def test_lean_scipy_reaches_the_closed_form(key: str) -> None:
     assert acc.state_error(loose[-1], prob.answer()) > 1e-7  # the check can fail
 
 
-@pytest.mark.parametrize("key", ["1", "2", "3"])
+@pytest.mark.parametrize("key", ["1", pytest.param("2", marks=pytest.mark.slow),
+                                 pytest.param("3", marks=pytest.mark.slow)])
 def test_cyrk_reaches_the_closed_form(key: str) -> None:
     pytest.importorskip("CyRK")
     prob = _problem(key)
@@ -85,6 +86,7 @@ def test_cyrk_reaches_the_closed_form(key: str) -> None:
     assert acc.state_error(loose[-1], prob.answer()) > 1e-7
 
 
+@pytest.mark.slow  # each of CyRK's methods compiles in its solver on first use
 def test_every_cyrk_method_runs_and_converges() -> None:
     """The method list is what CyRK accepts: each converges on problem 1, tighter with rtol."""
     pytest.importorskip("CyRK")

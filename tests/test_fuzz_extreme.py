@@ -15,9 +15,11 @@ resting on, sliding on and hitting them at up to 1000 m/s, and runs them with ev
 ``run`` and ``step``, and fixed-step methods also through ``sim.batch.BatchSystem``. Each run is
 bounded to a few thousand (sub)steps so that one example takes milliseconds.
 
-``test_extreme_scenes_keep_the_promise`` runs a small sample in the default suite;
-``test_extreme_scenes_keep_the_promise_many`` (``-m slow``) runs thousands of scenes from the
-same strategy. Hypothesis' example database replays any failure first on the next run; the
+``test_extreme_scenes_keep_the_promise`` runs a small sample in the default suite, with the
+methods other than the high-order ones (``conftest.HIGH_ORDER``, which would compile a kernel
+module per composition drawn); ``test_extreme_scenes_keep_the_promise_high_order`` (``-m
+slow``) runs those, and ``test_extreme_scenes_keep_the_promise_many`` (``-m slow``) thousands of
+scenes with every method. Hypothesis' example database replays any failure first on the next run; the
 failing example's ``note`` prints a reproducer.
 """
 
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import refuses_friction
+from conftest import DEFAULT_METHODS, HIGH_ORDER, refuses_friction
 from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 
@@ -354,9 +356,10 @@ def scenes(draw: st.DrawFn, allow_large: bool = True) -> Scene:
 
 
 @st.composite
-def cases(draw: st.DrawFn, allow_large: bool = True) -> Case:
+def cases(draw: st.DrawFn, allow_large: bool = True,
+          methods: tuple[str, ...] = DEFAULT_METHODS) -> Case:
     scene = draw(scenes(allow_large))
-    method = draw(st.sampled_from(sim.METHODS))
+    method = draw(st.sampled_from(methods))
     dt = draw(log_uniform(-5, 1))
     calls = []
     for _ in range(1 if scene.large else draw(st.integers(1, 2))):
@@ -532,6 +535,13 @@ def test_extreme_scenes_keep_the_promise(case: Case) -> None:
 
 @pytest.mark.slow
 @settings(max_examples=5_000, **COMMON)
-@given(cases())
+@given(cases(methods=sim.METHODS))
 def test_extreme_scenes_keep_the_promise_many(case: Case) -> None:
+    check_case(case)
+
+
+@pytest.mark.slow  # compiles the high-order methods for every composition the scenes draw
+@settings(max_examples=200, **COMMON)
+@given(cases(methods=HIGH_ORDER))
+def test_extreme_scenes_keep_the_promise_high_order(case: Case) -> None:
     check_case(case)

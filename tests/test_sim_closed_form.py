@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import DIMS, EXPLICIT_ORDERS, random_unit
+from conftest import DIMS, EXPLICIT_ORDERS, random_unit, swept
 
 import sim
 
@@ -187,7 +187,7 @@ def test_cyclotron_3d_sense_matches_2d() -> None:
 
 # -- plane contact --------------------------------------------------------------------------
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", swept())
 @pytest.mark.parametrize("kr", [0.5, 0.8])
 def test_bounce_apex_ratio(method: str, kr: float) -> None:
     h0, dt = 1.0, 1e-4
@@ -211,7 +211,7 @@ def test_bounce_apex_ratio(method: str, kr: float) -> None:
     assert apex / h0 == pytest.approx(kr**2, rel=tol)
 
 
-@pytest.mark.parametrize("method", FRICTION_METHODS)
+@pytest.mark.parametrize("method", swept(FRICTION_METHODS))
 @pytest.mark.parametrize("d", DIMS)
 def test_resting_contact_neither_sinks_nor_jitters(method: str, d: int) -> None:
     x0 = np.zeros((2, d))
@@ -227,7 +227,7 @@ def test_resting_contact_neither_sinks_nor_jitters(method: str, d: int) -> None:
     np.testing.assert_array_equal(ps.get_state(), y0)
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", swept())
 def test_bounce_settles_into_resting_contact(method: str) -> None:
     """A dropped ball's bounces shrink by k_r each time; once a rebound is slower than what
     gravity builds up in one step it cannot leave the surface, and must settle exactly at rest
@@ -238,7 +238,7 @@ def test_bounce_settles_into_resting_contact(method: str) -> None:
     np.testing.assert_array_equal(ps.get_state(), [0.0, 0.0, 0.0, 0.0])
 
 
-@pytest.mark.parametrize("method", FRICTION_METHODS)
+@pytest.mark.parametrize("method", swept(FRICTION_METHODS))
 def test_dropped_sliding_particle_feels_friction(method: str) -> None:
     """Dropped onto a floor with friction while moving sideways, it must come to rest: once
     the bounces die out it is in resting contact and friction stops it."""
@@ -250,7 +250,7 @@ def test_dropped_sliding_particle_feels_friction(method: str) -> None:
     np.testing.assert_array_equal(ps.v[0], 0.0)
 
 
-@pytest.mark.parametrize("method", FRICTION_METHODS)
+@pytest.mark.parametrize("method", swept(FRICTION_METHODS))
 @pytest.mark.parametrize("d", DIMS)
 def test_sliding_friction_slows_and_stops(method: str, d: int) -> None:
     mu, v0, dt = 0.5, 2.0, 0.005
@@ -298,7 +298,7 @@ def test_incline_static_and_kinetic_friction(method: str, mu: float) -> None:
         assert ps.x[0] @ n == pytest.approx(0.0, abs=1e-9)  # stays on the plane
 
 
-@pytest.mark.parametrize("method", FRICTION_METHODS)
+@pytest.mark.parametrize("method", swept(FRICTION_METHODS))
 def test_box_3d_keeps_particles_inside(method: str) -> None:
     rng = np.random.default_rng(4)
     lo, hi = np.array([-1.0, 0.0, -0.5]), np.array([1.0, 2.0, 0.5])
@@ -313,7 +313,7 @@ def test_box_3d_keeps_particles_inside(method: str) -> None:
     assert np.ptp(ps.x[:, 0]) > 0.5
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", swept())
 @pytest.mark.parametrize("d", DIMS)
 def test_fast_particle_does_not_tunnel(method: str, d: int) -> None:
     """v dt = 10 m >> eps = 1e-6 m: the particle jumps far behind the floor in one step and must

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import DIMS, EXPLICIT_ORDERS, assert_finite_state, random_scene, refuses_friction
+from conftest import (
+    DEFAULT_METHODS,
+    DIMS,
+    EXPLICIT_ORDERS,
+    HIGH_ORDER,
+    assert_finite_state,
+    random_scene,
+    refuses_friction,
+    swept,
+)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -38,7 +47,7 @@ def test_momentum_conserved_under_springs(d: int, method: str) -> None:
 
 
 @pytest.mark.parametrize("d", DIMS)
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", swept())
 def test_pinned_particles_never_move(d: int, method: str) -> None:
     rng = np.random.default_rng(10 + d)
     ps = random_scene(rng, d, n=8)  # particle 0 pinned, every force acts on it
@@ -145,7 +154,8 @@ finite = st.floats(-3.0, 3.0, allow_nan=False)
 
 
 @st.composite
-def scenes(draw: st.DrawFn) -> tuple[sim.ParticleSystem, str, float, int]:
+def scenes(draw: st.DrawFn, methods: tuple[str, ...] = DEFAULT_METHODS
+           ) -> tuple[sim.ParticleSystem, str, float, int]:
     d = draw(st.sampled_from(DIMS))
     n = draw(st.integers(1, 6))
     x = np.array(draw(st.lists(st.lists(finite, min_size=d, max_size=d), min_size=n,
@@ -191,7 +201,7 @@ def scenes(draw: st.DrawFn) -> tuple[sim.ParticleSystem, str, float, int]:
                          friction=draw(st.floats(0.0, 2.0))))
     if draw(st.booleans()):
         ps.add(sim.box(-4.0 * np.ones(d), 4.0 * np.ones(d), restitution=0.7))
-    method = draw(st.sampled_from(sim.METHODS))
+    method = draw(st.sampled_from(methods))
     dt = draw(st.sampled_from([1e-4, 1e-3, 0.01, 0.05, 0.2]))
     nsteps = draw(st.integers(1, 40))
     return ps, method, dt, nsteps
@@ -201,6 +211,20 @@ def scenes(draw: st.DrawFn) -> tuple[sim.ParticleSystem, str, float, int]:
 @given(scenes())
 def test_random_scenes_never_produce_nan(case: tuple[sim.ParticleSystem, str, float, int]
                                          ) -> None:
+    check_random_scene(case)
+
+
+@pytest.mark.slow  # compiles the high-order methods for every composition the scenes draw
+@settings(deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes(HIGH_ORDER))
+def test_random_scenes_never_produce_nan_high_order(
+        case: tuple[sim.ParticleSystem, str, float, int]) -> None:
+    check_random_scene(case)
+
+
+def check_random_scene(case: tuple[sim.ParticleSystem, str, float, int]) -> None:
+    """A random scene run with a method ends finite (or raises ``DivergenceError`` at a finite
+    state, or refuses it), and its pinned particles move at their own constant velocity."""
     ps, method, dt, nsteps = case
     assert np.isfinite(ps.deriv()).all()
     before = ps.get_state()

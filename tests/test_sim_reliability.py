@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from conftest import swept
 
 import sim
 from sim.batch import BatchSystem
@@ -221,7 +222,8 @@ def test_least_mass_falls_freely() -> None:
 
 
 # -- method-specific arguments are not silently ignored ---------------------------------------
-@pytest.mark.parametrize("method", [m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS])
+@pytest.mark.parametrize("method", swept(tuple(m for m in sim.METHODS
+                                                    if m not in sim.ADAPTIVE_METHODS)))
 @pytest.mark.parametrize("kwarg", [{"rtol": 1e-3}, {"atol": 1e-6}, {"max_steps": 10}])
 def test_fixed_step_methods_refuse_tolerances(method: str, kwarg: dict[str, float]) -> None:
     name = next(iter(kwarg))
@@ -281,7 +283,7 @@ def failing_field() -> sim.ForceField:
     return sim.ForceField(raises_after)
 
 
-@pytest.mark.parametrize("method", sim.METHODS)
+@pytest.mark.parametrize("method", swept())
 def test_a_raising_field_stops_the_run_with_a_clear_error(failing_field: sim.ForceField,
                                                           method: str) -> None:
     ps = sim.ParticleSystem([[1.0, 0.0], [2.0, 0.0]]).add(failing_field)
