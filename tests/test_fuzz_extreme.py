@@ -19,8 +19,8 @@ bounded to a few thousand (sub)steps so that one example takes milliseconds.
 methods other than the high-order ones (``conftest.HIGH_ORDER``, which would compile a kernel
 module per composition drawn); ``test_extreme_scenes_keep_the_promise_high_order`` (``-m
 slow``) runs those, and ``test_extreme_scenes_keep_the_promise_many`` (``-m slow``) thousands of
-scenes with every method. Hypothesis' example database replays any failure first on the next run; the
-failing example's ``note`` prints a reproducer.
+scenes with every method. Hypothesis' example database replays any failure first on the next
+run; the failing example's ``note`` prints a reproducer.
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import DEFAULT_METHODS, HIGH_ORDER
 
 import sim
 from sim.bench import stability as suite
@@ -185,20 +186,26 @@ def test_adaptive_bad_tolerance(method: str) -> None:
         spring(1.0).run(1.0, 0.1, method, atol=math.nan)
 
 
-def test_suite_never_returns_nan_and_implicit_always_stable() -> None:
+@pytest.mark.parametrize("methods", [DEFAULT_METHODS,
+                                     pytest.param(HIGH_ORDER, marks=pytest.mark.slow)])
+def test_suite_never_returns_nan_and_implicit_always_stable(methods: tuple[str, ...]) -> None:
     for case in suite.cases(quick=True):
-        for method in sim.METHODS:
+        for method in methods:
             res = suite.run_case(case, method)
             assert res["outcome"] != "NaN", (case.name, method)
         assert suite.run_case(case, "implicit_euler")["outcome"] == "stable", case.name
 
 
 def test_report_writes_csv_and_png(tmp_path) -> None:
-    assert suite.main(["--quick", "--no-bisect", "--out", str(tmp_path)]) == 0
+    methods = ("rk4", "implicit_euler", "rk45")
+    assert suite.main(["--quick", "--no-bisect", "--out", str(tmp_path),
+                       "--methods", ",".join(methods)]) == 0
     text = (tmp_path / "stability.csv").read_text().splitlines()
     assert text[0].startswith("case,method,dt,outcome")
-    assert len(text) == 1 + len(suite.cases(quick=True)) * len(sim.METHODS)
+    assert len(text) == 1 + len(suite.cases(quick=True)) * len(methods)
     assert (tmp_path / "stability.png").stat().st_size > 1000
+    with pytest.raises(SystemExit):
+        suite.main(["--quick", "--methods", "leapfrog", "--out", str(tmp_path)])
 
 
 @pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)

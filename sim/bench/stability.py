@@ -261,9 +261,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer cases, no bisection plot")
     parser.add_argument("--out", default="results/stability", help="folder for CSV and PNG")
     parser.add_argument("--no-bisect", action="store_true", help="skip the dt bisection")
+    parser.add_argument("--methods", default=None,
+                        help="comma-separated methods (default: every one of sim.METHODS)")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
-    methods = list(sim.METHODS)
+    methods = list(sim.METHODS) if args.methods is None else [
+        m.strip() for m in args.methods.split(",")]
+    unknown = [m for m in methods if m not in sim.METHODS]
+    if unknown:
+        parser.error(f"--methods: unknown {', '.join(unknown)}; choose from {sim.METHODS}")
     rows = []
     short = {"stable": "ok", "diverged": "DIV", "wrong": "WRONG", "NaN": "NaN!",
              "refused": "n/a"}
