@@ -25,7 +25,7 @@ from . import aligned
 from . import scene_params as sp
 from . import validate as ck
 from .forces import MagneticField, Tornado
-from .kernels.layout import PP_DRAG, PP_M, PP_QB, SP_KD, SP_KS, SP_REST
+from .kernels.layout import M_YOSHIDA4, PP_DRAG, PP_M, PP_QB, SP_KD, SP_KS, SP_REST
 from .kernels.specialise import Spec, kernels
 from .system import (
     ADAPTIVE_METHODS,
@@ -356,7 +356,8 @@ class BatchSystem:
         owner = self._owner
         if owner is not None:
             self.t[0] = owner.t
-        check_friction(code, self._arrays[8])
+        if code == M_YOSHIDA4:
+            check_friction(code, self._arrays[8])
         step = self._kernels(code).advance_batch
         if self._one_thread:  # the common case first: a single env, or a serial batch
             whole, taken = self._whole

@@ -31,6 +31,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .kernels.layout import PP_DRAG, PP_MINV, PP_QB, SP_KD, SP_KS
+from .kernels.steps import BM_DRIFTS, BM_KICKS, YOSHIDA_W0, YOSHIDA_W1
 
 _POLY = {
     "euler": np.array([1.0, 1.0]),
@@ -42,16 +43,11 @@ SYMPLECTIC = ("symplectic_euler", "verlet")
 #: is kept for "unstable at every step", explicit Euler or midpoint on an undamped spring)
 TINY_DT = 5e-324
 UNBOUNDED = ("implicit_euler", "rk45", "dop853")
-#: methods composed of Verlet steps: the fractions of the step each takes (sim.kernels.steps)
-_W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
-COMPOSED = {"yoshida4": (_W1, 1.0 - 2.0 * _W1, _W1)}
+#: methods composed of Verlet steps: the fractions of the step each takes (the kernels' own)
+COMPOSED = {"yoshida4": (YOSHIDA_W1, YOSHIDA_W0, YOSHIDA_W1)}
 #: methods split into kicks and drifts: (kick fractions, drift fractions), a kick first, the
-#: kicks and drifts alternating (sim.kernels.steps: Blanes & Moan's SRKN_6^b)
-_A1, _A2 = 0.245298957184271, 0.604872665711080
-_B1, _B2, _B3 = 0.0829844064174052, 0.396309801498368, -0.0390563049223486
-SPLIT = {"blanes_moan4": (
-    (_B1, _B2, _B3, 1.0 - 2.0 * (_B1 + _B2 + _B3), _B3, _B2, _B1),
-    (_A1, _A2, 0.5 - (_A1 + _A2), 0.5 - (_A1 + _A2), _A2, _A1))}
+#: kicks and drifts alternating (Blanes & Moan's SRKN_6^b, the kernels' coefficients)
+SPLIT = {"blanes_moan4": (tuple(BM_KICKS.tolist()), tuple(BM_DRIFTS.tolist()))}
 
 BOUND_TEXT = {
     "euler": "|1 + h lambda| <= 1 (unstable on undamped springs at any dt)",

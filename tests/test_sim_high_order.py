@@ -37,6 +37,22 @@ def free_chain(n: int = 8, seed: int = 0) -> sim.ParticleSystem:
     return ps.add(sim.DampedSprings([(i, i + 1) for i in range(n - 1)], 100.0, 0.0, 1.0))
 
 
+def energy_deviation(method: str, dt: float, seconds: int) -> float:
+    """The free chain's largest relative energy error |E - E0| / E0, sampled every second over
+    ``seconds`` s of ``method`` at ``dt``; asserts that it does not drift (the last quarter's
+    largest deviation is within twice the first quarter's)."""
+    ps = free_chain()
+    e0 = sim.total_energy(ps)
+    dev = []
+    for _ in range(seconds):
+        ps.run(1.0, dt, method)
+        dev.append(abs(sim.total_energy(ps) - e0) / e0)
+    d = np.array(dev)
+    quarter = seconds // 4
+    assert d[-quarter:].max() < 2.0 * d[:quarter].max() + 1e-12, (method, dt)  # no drift
+    return float(d.max())
+
+
 # -- dop853 --------------------------------------------------------------------------------------
 
 def test_dop853_is_eighth_order_at_fixed_steps() -> None:
@@ -181,17 +197,8 @@ def test_yoshida4_energy_bounded_on_free_chain_and_beats_verlet() -> None:
     """Symplectic: the energy error oscillates without drift over 200 s, and at the same cost
     (yoshida4 at 3 dt: three Verlet steps a step) it is far smaller than Verlet's once the step
     resolves the fastest mode (w dt = 0.05 for Verlet; at w dt = 0.2 the two are alike)."""
-    errs = {}
-    for method, dt in (("verlet", 0.0025), ("yoshida4", 0.0075)):
-        ps = free_chain()
-        e0 = sim.total_energy(ps)
-        dev = []
-        for _ in range(200):
-            ps.run(1.0, dt, method)
-            dev.append(abs(sim.total_energy(ps) - e0) / e0)
-        d = np.array(dev)
-        assert d[150:].max() < 2.0 * d[:50].max() + 1e-12  # no drift
-        errs[method] = d.max()
+    errs = {m: energy_deviation(m, dt, 200) for m, dt in (("verlet", 0.0025),
+                                                          ("yoshida4", 0.0075))}
     assert errs["yoshida4"] < 0.1 * errs["verlet"], errs
 
 
@@ -259,17 +266,8 @@ def test_blanes_moan4_is_first_order_where_forces_depend_on_velocity() -> None:
 def test_blanes_moan4_energy_bounded_and_beats_yoshida4_at_equal_cost() -> None:
     """Over 100 s of the free chain the energy error stays bounded (no drift), and at equal
     cost (7 force evaluations a step against yoshida4's 6) it is 100x smaller."""
-    errs = {}
-    for method, dt in (("yoshida4", 0.0075), ("blanes_moan4", 0.0075 * 7 / 6)):
-        ps = free_chain()
-        e0 = sim.total_energy(ps)
-        dev = []
-        for _ in range(100):
-            ps.run(1.0, dt, method)
-            dev.append(abs(sim.total_energy(ps) - e0) / e0)
-        d = np.array(dev)
-        assert d[75:].max() < 2.0 * d[:25].max() + 1e-12  # no drift
-        errs[method] = d.max()
+    errs = {m: energy_deviation(m, dt, 100) for m, dt in (("yoshida4", 0.0075),
+                                                          ("blanes_moan4", 0.0075 * 7 / 6))}
     assert errs["blanes_moan4"] < 0.01 * errs["yoshida4"], errs
 
 
