@@ -25,7 +25,15 @@ import particle_env
 from train.__main__ import Args, parse_args, train
 from train.config import config_path
 from train.evaluate import evaluate
-from train.rllib_engine import build_config, env_creator, load_rllib_config
+from train.rllib_engine import (
+    _algo_obs_filter,
+    build_config,
+    deterministic_policy,
+    env_creator,
+    load_policy,
+    load_rllib_config,
+    obs_filter,
+)
 from train.sweep import search_space, sweep
 
 ENV = "ParticleReach-v0"
@@ -96,6 +104,81 @@ def test_rllib_env_runner_steps_the_native_vector_env_like_single_envs() -> None
             first = env.reset()[0]
     assert not pending and replayed == 120
     runner.stop()
+
+
+def test_reward_normalisation_is_sb3_vecnormalizes() -> None:
+    """``normalize.norm_reward``: each runner's rewards are divided by the running standard
+    deviation of the discounted return and clipped, as SB3's ``VecNormalize`` does."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    M, gamma, clip = 3, 0.99, 10.0
+    ctx = {"env_id": "particle_env/ChainLift-v0", "seed": 5, "num_envs": M}
+    raw = env_creator(EnvContext(ctx, worker_index=1))
+    normed = env_creator(EnvContext({**ctx, "reward_norm": {"gamma": gamma, "clip": clip}},
+                                    worker_index=1))
+    raw.reset(seed=6)
+    normed.reset(seed=6)
+    ret_rms, returns = RunningMeanStd(shape=()), np.zeros(M)
+    rng = np.random.default_rng(1)
+    for _ in range(60):  # no episode ends: ChainLift's time limit is 200 steps
+        a = rng.uniform(-1, 1, (M, 2)).astype(np.float32)
+        r = raw.step(a)[1]
+        returns = returns * gamma + r
+        ret_rms.update(returns)
+        expected = np.clip(r / np.sqrt(ret_rms.var + 1e-8), -clip, clip)
+        got = normed.step(a)[1]
+        assert np.allclose(got, expected, rtol=1e-6, atol=0.0)
+    assert normed.env_steps == 60 * M  # the timing wrapper is outermost
+
+
+def test_obs_filter_computes_as_rllibs_mean_std_filter() -> None:
+    from ray.rllib.connectors.env_to_module import MeanStdFilter
+    from ray.rllib.utils.filter import MeanStdFilter as Filter
+
+    rng = np.random.default_rng(2)
+    filt = Filter((5,), clip=3.0)
+    for x in rng.normal(4.0, 2.5, (200, 5)):
+        filt(x)
+    state = {"MeanStdFilter": MeanStdFilter._get_state_from_filters({None: filt})}
+    obs = rng.normal(4.0, 6.0, (7, 5)).astype(np.float32)
+    mine = obs_filter(state)
+    assert mine is not None and obs_filter({}) is None
+    expected = np.stack([filt(o, update=False) for o in obs])
+    assert np.array_equal(mine(obs), expected)
+    assert np.abs(expected).max() == 3.0  # the clip is taken from the state
+
+
+def test_normalised_run_saves_the_filter_load_policy_applies(tmp_path: Path) -> None:
+    """A run with ``normalize.norm_obs``: the checkpoint's policy filters observations with
+    the statistics training ended with (not raw, not fresh ones), and acts as the policy of
+    the training algorithm did."""
+    cfg = load_rllib_config(config_path("ChainLift-v0"), "ppo")
+    assert cfg["normalize"]["norm_obs"] and cfg["normalize"]["norm_reward"]
+    cfg["training"] = {**cfg["training"], "train_batch_size_per_learner": 256,
+                       "minibatch_size": 128, "num_epochs": 1}
+    algo = build_config("ChainLift-v0", "ppo", cfg, seed=3, env_runners=0,
+                        envs_per_runner=4).build_algo()
+    try:
+        algo.train()
+        trained = deterministic_policy(algo.get_module(), _algo_obs_filter(algo))
+        raw = deterministic_policy(algo.get_module())
+        algo.save_to_path(str(tmp_path / "checkpoint"))
+    finally:
+        algo.stop()
+    obs = np.stack([gym.make("particle_env/ChainLift-v0").reset(seed=s)[0] for s in range(8)])
+    loaded = load_policy(tmp_path / "checkpoint")
+    assert np.array_equal(loaded(obs), trained(obs))
+    assert not np.allclose(loaded(obs), raw(obs))
+
+
+def test_a_normalize_table_with_an_unknown_key_is_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "X-v0.toml"
+    path.write_text("[rllib_ppo]\nnormalize = { norm_obs = true, norm_return = true }\n")
+    with pytest.raises(ValueError, match=r"unknown keys \['norm_return'\]"):
+        load_rllib_config(path, "ppo")
+    cfg = load_rllib_config(config_path("ChainLift-v0"), "ppo")
+    with pytest.raises(ValueError, match="norm_reward needs the native vector env"):
+        build_config("ChainLift-v0", "ppo", cfg, seed=0, vectorize="sync")
 
 
 def test_parse_args_keeps_engine_flags_to_their_engine(capsys: pytest.CaptureFixture[str]

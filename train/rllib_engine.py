@@ -22,7 +22,14 @@ The hyperparameters are the ``[rllib_ppo]`` and ``[rllib_sac]`` tables of the ta
 file (``train/configs/<env>.toml``): ``env_runners``, ``envs_per_runner``, ``timesteps``,
 ``eval_freq``, ``eval_episodes``, ``env_kwargs``, ``training`` (keyword arguments of RLlib's
 ``AlgorithmConfig.training``) and ``model`` (RLlib's ``model_config``, e.g.
-``fcnet_hiddens``).
+``fcnet_hiddens``) and ``normalize``, SB3's ``VecNormalize`` options in RLlib's terms:
+``norm_obs`` (RLlib's ``MeanStdFilter`` connector on every env runner, its running mean and
+standard deviation merged across runners and saved in the checkpoint, so ``load_policy``
+filters observations as training saw them), ``clip_obs``, ``norm_reward`` (Gymnasium's
+``NormalizeReward`` vector wrapper on each runner's env with the training ``gamma``: rewards
+divided by the running standard deviation of the discounted return, as ``VecNormalize``
+does; RLlib's ``episode_return_mean`` in ``progress.csv`` is then in those units, while the
+evaluations in ``evaluations.npz`` are the task's own returns) and ``clip_reward``.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable
@@ -48,7 +56,9 @@ if TYPE_CHECKING:
 #: defaults of an ``[rllib_<algo>]`` table
 DEFAULTS: dict[str, Any] = {"env_runners": 1, "envs_per_runner": 16, "timesteps": 200_000,
                             "eval_freq": 50_000, "eval_episodes": 50, "env_kwargs": {},
-                            "training": {}, "model": {}}
+                            "training": {}, "model": {}, "normalize": {}}
+#: the keys of a ``normalize`` table, with their defaults (SB3's ``VecNormalize``'s)
+NORMALIZE = {"norm_obs": False, "norm_reward": False, "clip_obs": 10.0, "clip_reward": 10.0}
 #: the name under which ``env_creator`` is registered with Ray Tune's registry
 RLLIB_ENV = "particle_env_rllib"
 Report = Callable[[dict[str, float]], None]
@@ -58,6 +68,11 @@ def load_rllib_config(path: Path, algo: str) -> dict[str, Any]:
     """The ``[rllib_<algo>]`` table of ``path`` over ``DEFAULTS``."""
     cfg = copy.deepcopy(DEFAULTS)
     cfg.update(load_table(path, f"rllib_{algo}"))
+    unknown = sorted(set(cfg["normalize"]) - set(NORMALIZE))
+    if unknown:
+        raise ValueError(f"{path}: [rllib_{algo}] normalize has unknown keys {unknown}; "
+                         f"allowed: {sorted(NORMALIZE)}")
+    cfg["normalize"] = {**NORMALIZE, **cfg["normalize"]}
     return cfg
 
 
@@ -69,16 +84,23 @@ class RunnerEnv(gym.vector.VectorWrapper):
     ``seed`` it is given (the local runner samples as ``w = 1``): distinct streams across
     runners, copy by copy the single env of that seed. The wrapper counts the env steps taken
     and the wall time inside ``step`` and ``reset`` (``env_steps``, ``env_seconds``), for
-    ``runners.json`` and the env's share of the run; as ``train.vec.TimedVecEnv`` does, it
-    first resets and steps the env once, untimed, so that numba's one-off compilation or cache
-    load is not counted.
+    ``runners.json`` and the env's share of the run. With ``reward_norm`` (``gamma``,
+    ``clip``) the rewards it returns are normalised by Gymnasium's ``NormalizeReward`` and
+    clipped to ``[-clip, clip]``, SB3's ``VecNormalize(norm_reward=True)``. As
+    ``train.vec.TimedVecEnv`` does, it first resets and steps the env once, untimed, so that
+    numba's one-off compilation or cache load is not counted.
     """
 
-    def __init__(self, env: gym.vector.VectorEnv, worker_index: int, seed: int) -> None:
-        super().__init__(env)
-        self.first_seed = int(seed) + (max(int(worker_index), 1) - 1) * env.num_envs
+    def __init__(self, env: gym.vector.VectorEnv, worker_index: int, seed: int,
+                 reward_norm: dict[str, float] | None = None) -> None:
         env.reset()
         env.step(np.zeros(env.action_space.shape, dtype=env.action_space.dtype))
+        if reward_norm is not None:
+            env = gym.wrappers.vector.ClipReward(
+                gym.wrappers.vector.NormalizeReward(env, gamma=reward_norm["gamma"]),
+                -reward_norm["clip"], reward_norm["clip"])
+        super().__init__(env)
+        self.first_seed = int(seed) + (max(int(worker_index), 1) - 1) * env.num_envs
         self.env_steps = 0
         self.env_seconds = 0.0
 
@@ -108,12 +130,13 @@ def env_creator(ctx: Any) -> gym.Env | gym.vector.VectorEnv:
     kwargs = dict(ctx)
     env_id = kwargs.pop("env_id")
     seed = kwargs.pop("seed", 0)
+    reward_norm = kwargs.pop("reward_norm", None)
     num_envs = kwargs.pop("num_envs", None)
     if num_envs is None:
         return gym.make(env_id, **kwargs)
     venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                         **kwargs)
-    return RunnerEnv(venv, getattr(ctx, "worker_index", 1), seed)
+    return RunnerEnv(venv, getattr(ctx, "worker_index", 1), seed, reward_norm)
 
 
 def build_config(env: str, algo: str, cfg: dict[str, Any], seed: int, *,
@@ -123,7 +146,8 @@ def build_config(env: str, algo: str, cfg: dict[str, Any], seed: int, *,
     ``vectorize="sync"`` RLlib's own vectorisation of single envs instead of the native vector
     env), ``env_runners`` runners of ``envs_per_runner`` copies (the config's by default; 0
     runners: sampling in the driver), the config's ``training`` and ``model`` tables, the
-    success-rate callback, the learner in the driver process, torch with one thread."""
+    success-rate callback, the learner in the driver process, torch with one thread; the
+    config's ``normalize`` table as the module docstring says."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.algorithms.sac import SACConfig
     from ray.tune.registry import register_env
@@ -132,10 +156,20 @@ def build_config(env: str, algo: str, cfg: dict[str, Any], seed: int, *,
     config = {"ppo": PPOConfig, "sac": SACConfig}[algo]()
     runners = cfg["env_runners"] if env_runners is None else env_runners
     per_runner = cfg["envs_per_runner"] if envs_per_runner is None else envs_per_runner
-    config.environment(env=RLLIB_ENV, env_config={"env_id": full_id(env), "seed": seed,
-                                                  **cfg["env_kwargs"]})
+    norm = {**NORMALIZE, **cfg.get("normalize", {})}
+    env_config = {"env_id": full_id(env), "seed": seed, **cfg["env_kwargs"]}
+    if norm["norm_reward"]:
+        if vectorize != "vector_entry_point":
+            raise ValueError("normalize.norm_reward needs the native vector env "
+                             "(vectorize='vector_entry_point')")
+        env_config["reward_norm"] = {"gamma": float(cfg["training"].get("gamma", 0.99)),
+                                     "clip": float(norm["clip_reward"])}
+    config.environment(env=RLLIB_ENV, env_config=env_config)
     config.env_runners(num_env_runners=runners, num_envs_per_env_runner=per_runner,
                        gym_env_vectorize_mode=vectorize, num_cpus_per_env_runner=1)
+    if norm["norm_obs"]:
+        config.env_runners(env_to_module_connector=functools.partial(
+            _mean_std_filter, clip=float(norm["clip_obs"])))
     config.learners(num_learners=0)
     config.training(**cfg["training"])
     config.rl_module(model_config=cfg["model"])
@@ -146,6 +180,47 @@ def build_config(env: str, algo: str, cfg: dict[str, Any], seed: int, *,
     return config
 
 
+def _mean_std_filter(env: Any, spaces: Any = None, device: Any = None, *,
+                     clip: float) -> Any:
+    """RLlib's ``MeanStdFilter`` connector clipping at ``clip`` (``normalize.norm_obs``)."""
+    from ray.rllib.connectors.env_to_module import MeanStdFilter
+
+    return MeanStdFilter(clip_by_value=clip)
+
+
+def obs_filter(pipeline_state: dict[str, Any]) -> Callable[[np.ndarray], np.ndarray] | None:
+    """``obs (B, O) -> filtered obs`` of the ``MeanStdFilter`` in the state of an env-to-module
+    connector pipeline (``ConnectorPipelineV2.get_state()``), frozen at its statistics
+    (``None`` without one): what the trained module saw in training, computed as the filter
+    computes it."""
+    from ray.rllib.utils.filter import SMALL_NUMBER, RunningStat
+
+    if "MeanStdFilter" not in pipeline_state:
+        return None
+    (state,) = pipeline_state["MeanStdFilter"].values()
+    (stats,) = state["running_stats"]
+    stat = RunningStat.from_state(stats)
+    mean, std, clip = stat.mean.copy(), stat.std.copy(), state["clip_by_value"]
+
+    def filtered(obs: np.ndarray) -> np.ndarray:
+        out = (np.asarray(obs, dtype=np.float32) - mean) / (std + SMALL_NUMBER)
+        if clip:
+            out = np.clip(out, -clip, clip)
+        return out.astype(np.float32)
+
+    return filtered
+
+
+def _algo_obs_filter(algo: Any) -> Callable[[np.ndarray], np.ndarray] | None:
+    """``obs_filter`` of a training ``Algorithm``, from its env runners' merged state."""
+    from ray.rllib.core import COMPONENT_ENV_RUNNER, COMPONENT_ENV_TO_MODULE_CONNECTOR
+
+    state = algo.get_state(components=f"{COMPONENT_ENV_RUNNER}/"
+                                      f"{COMPONENT_ENV_TO_MODULE_CONNECTOR}")
+    return obs_filter(state.get(COMPONENT_ENV_RUNNER, {})
+                      .get(COMPONENT_ENV_TO_MODULE_CONNECTOR, {}))
+
+
 def _log_success(*, episode: Any, metrics_logger: Any, **kwargs: Any) -> None:
     """Log each finished episode's ``is_success`` (mean over the last 100)."""
     info = episode.get_infos(-1)
@@ -153,15 +228,19 @@ def _log_success(*, episode: Any, metrics_logger: Any, **kwargs: Any) -> None:
                              reduce="mean", window=100)
 
 
-def deterministic_policy(module: Any) -> Callable[[np.ndarray], np.ndarray]:
+def deterministic_policy(module: Any, obs_filter: Callable[[np.ndarray], np.ndarray] | None
+                         = None) -> Callable[[np.ndarray], np.ndarray]:
     """``obs (B, O) -> actions (B, A)`` of an RLModule: its action distribution made
-    deterministic (the mean), clipped to the tasks' action box [-1, 1]."""
+    deterministic (the mean), clipped to the tasks' action box [-1, 1]; the observations
+    first through ``obs_filter`` when given (``normalize.norm_obs``)."""
     import torch
     from ray.rllib.core.columns import Columns
 
     dist_cls = module.get_inference_action_dist_cls()
 
     def policy(obs: np.ndarray) -> np.ndarray:
+        if obs_filter is not None:
+            obs = obs_filter(obs)
         with torch.no_grad():
             out = module.forward_inference({Columns.OBS: torch.from_numpy(
                 np.asarray(obs, dtype=np.float32))})
@@ -172,11 +251,16 @@ def deterministic_policy(module: Any) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def load_policy(checkpoint: Path) -> Callable[[np.ndarray], np.ndarray]:
-    """The deterministic policy of an RLlib checkpoint (no Ray instance needed)."""
+    """The deterministic policy of an RLlib checkpoint (no Ray instance needed), with the
+    observation filter it was trained with."""
+    from ray.rllib.connectors.connector_pipeline_v2 import ConnectorPipelineV2
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     path = Path(checkpoint) / "learner_group" / "learner" / "rl_module" / "default_policy"
-    return deterministic_policy(RLModule.from_checkpoint(str(path)))
+    connector = Path(checkpoint) / "env_runner" / "env_to_module_connector"
+    filt = obs_filter(ConnectorPipelineV2.from_checkpoint(str(connector)).get_state()) \
+        if connector.is_dir() else None
+    return deterministic_policy(RLModule.from_checkpoint(str(path)), filt)
 
 
 def _scalars(result: dict[str, Any]) -> dict[str, float]:
@@ -251,8 +335,10 @@ def train_rllib(args: Args, overrides: dict[str, Any] | None = None,
                     writer.add_scalar(f"rllib/{key}", value, steps)
             if steps >= next_eval or steps >= cfg["timesteps"]:
                 next_eval = steps + cfg["eval_freq"]
-                ev = rollout(args.env, cfg["env_kwargs"], deterministic_policy(algo.get_module()),
-                             cfg["eval_episodes"], args.seed + 10_000)
+                policy = deterministic_policy(algo.get_module(),
+                                              _algo_obs_filter(algo))
+                ev = rollout(args.env, cfg["env_kwargs"], policy, cfg["eval_episodes"],
+                             args.seed + 10_000)
                 evals["timesteps"].append(steps)
                 evals["results"].append(ev["returns"])
                 evals["successes"].append(ev["successes"])
@@ -326,4 +412,5 @@ def _runner_record(algo: Any) -> list[dict[str, Any]]:
     return list(group.foreach_env_runner(record, local_env_runner=not remote))
 
 
-__all__ = ["build_config", "env_creator", "load_policy", "load_rllib_config", "train_rllib"]
+__all__ = ["build_config", "env_creator", "load_policy", "load_rllib_config", "obs_filter",
+           "train_rllib"]
