@@ -9,7 +9,18 @@ from typing import Any
 import numpy as np
 
 from . import aligned
-from .kernels.layout import N_FLAGS, PL_COLS, PP_M, PP_MINV, PP_ROWS, SP_ROWS, VX_COLS, WORK_ROWS
+from .kernels.layout import (
+    F_CONTROL,
+    F_GRAVITY,
+    N_FLAGS,
+    PL_COLS,
+    PP_M,
+    PP_MINV,
+    PP_ROWS,
+    SP_ROWS,
+    VX_COLS,
+    WORK_ROWS,
+)
 
 _I64 = np.dtype(np.int64)
 
@@ -63,6 +74,15 @@ class PackedScene:
         np.divide(1.0, m, pp[PP_MINV])  # 1 / inf = 0 for a pinned particle; every m > 0
         return cls(n, d, pp, work, fxv, np.zeros(3), np.zeros(N_FLAGS, _I64),
                    _NO_SPRINGS, _NO_SPRING_PARAMETERS, _NO_VORTICES, _NO_PLANES)
+
+    def fixed_own_force(self) -> bool:
+        """Whether each particle's force is its own and, out of contact, the same at every
+        stage of a step: the scene has gravity and the control force at most, besides its
+        planes (no springs, vortices, user field, drag or magnetic field; the kernels'
+        ``fixed_own_force``)."""
+        others = [k for k in range(N_FLAGS) if k not in (F_GRAVITY, F_CONTROL)]
+        return (self.field == 0 and self.sp_ij.shape[0] == 0 and self.vort.shape[0] == 0
+                and not self.flags[others].any())
 
     def add_springs(self, ij: np.ndarray, par: np.ndarray) -> None:
         """Append springs: their ends ``ij`` ``(k, 2)`` (copied) and parameters ``par``

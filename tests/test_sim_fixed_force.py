@@ -97,13 +97,18 @@ def test_the_contacts_and_bounces_of_a_fixed_force_scene_are_those_of_a_summed_o
 def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: str,
                                                                         floor: bool) -> None:
     """The streamed kernels go in blocks: with the floor, the blocks of the first half of the
-    particles have contacts from the start, those of the second half as the particles land."""
+    particles have contacts from the start, those of the second half as the particles land.
+    RK4 keeps to the flat kernels at this size too, its particles' forces being their own and
+    fixed out of contact (each particle's four stages at once, ``rk4_local``), while midpoint
+    and Verlet stream, as RK4 does for the summed scene (its zero drag)."""
     d = 2
     n = FUSED_MIN_STATE // (2 * d) + 100
     kept, summed = _pair(d, n, seed=9, floor=floor, resting_upto=0.5)
     flat = _fixed_force_scene(d, n, seed=9, resummed=False, floor=floor, resting_upto=0.5)
     code = METHOD_CODES[method]
-    assert use_streamed(code, kept.state_dim)
+    assert kept.packed().fixed_own_force() and not summed.packed().fixed_own_force()
+    assert use_streamed(code, kept.state_dim, True) == (method != "rk4")
+    assert use_streamed(code, summed.state_dim, False)
     for ps in (kept, summed):
         ps.run(0.2, 1e-3, method)
     status, _ = flat_advance(flat, 1e-3, 200, method)

@@ -7,7 +7,7 @@ stages are kernels of their own, compiled once per process and shared by every s
 """
 
 from .jit import inline_kernel, kernel
-from .layout import PP_MINV
+from .layout import PP_M, PP_MINV
 
 
 @inline_kernel
@@ -44,10 +44,38 @@ def rk4_combine(out, y0, h, k1, k2, k3, k4):
 
 
 @inline_kernel
+def rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, keep_force, d):
+    """One RK4 step of ``h`` from ``S`` into ``N`` of particle i, whose force is the same at
+    every stage (gravity m g and the control force ``ctrl`` only, no contact), its four stages
+    at once in registers: the force summed as ``particle_forces_by_row`` sums it (and left in
+    ``f[i]`` with ``keep_force``), k = [v, f/m] and the combinations of ``axpy`` and
+    ``rk4_combine``, term for term, so the result is bitwise the stage-array step's. ``g``
+    ``(d,)`` m/s^2, ``ctrl`` ``(n, d)`` N; ``grav``, ``control``: the scene's flags."""
+    hh = 0.5 * h
+    c = h / 6.0
+    minv = pp[PP_MINV, i]
+    mi = pp[PP_M, i] if minv > 0.0 else 0.0  # see particle_forces_by_row
+    for a in range(d):
+        fa = 0.0 + mi * g[a] if grav else 0.0
+        if control:
+            fa += ctrl[i, a]
+        if keep_force:
+            f[i, a] = fa
+        acc = fa * minv
+        x0 = S[i, 0, a]
+        v0 = S[i, 1, a]
+        v2 = v0 + hh * acc  # the velocity of the stage states 2 and 3 (k2, k3's position rate)
+        v4 = v0 + h * acc
+        N[i, 0, a] = x0 + c * (v0 + 2.0 * v2 + 2.0 * v2 + v4)
+        N[i, 1, a] = v0 + c * (acc + 2.0 * acc + 2.0 * acc + acc)
+
+
+@inline_kernel
 def copy_flat(dst, src):
     """dst = src on flat views."""
     for s in range(src.shape[0]):
         dst[s] = src[s]
 
 
-__all__ = ["axpy", "copy_flat", "gather_particle", "kick_drift", "rk4_combine"]
+__all__ = ["axpy", "copy_flat", "gather_particle", "kick_drift", "rk4_combine",
+           "rk4_fixed_particle"]

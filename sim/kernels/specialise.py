@@ -122,6 +122,7 @@ class Spec(NamedTuple):
             f"METHOD = {METHOD_CONSTANTS[self.method]}",
             f"DIM = {self.dim}",
             f"PLANES = {self.planes}",
+            f"SPRINGS = {self.springs != derivative.NO_SPRINGS}",
         ], self)
 
 

@@ -1,13 +1,15 @@
 """The integrators of one scene composition: the source that :mod:`sim.kernels.specialise` copies.
 
 Each copy sets the constants between the ``SPEC`` markers below (the integrator, the dimension,
-whether the scene has planes) and imports the copy of :mod:`sim.kernels.derivative` made for the
-scene, and is compiled on its own. numba treats a module's globals as compile-time constants and
-prunes the branches that test them before it types a function, so a copy compiles one method in
-one dimension, with the contact handling only if the scene has planes. Integrators are composed
-of the derivative and the flat loops of :mod:`sim.kernels.integrate` (or, for large scenes, the
-stage passes of :mod:`sim.kernels.fused`). This file itself is the copy of a 3-D ``rk4`` scene
-with planes.
+whether the scene has planes, whether it has springs) and imports the copy of
+:mod:`sim.kernels.derivative` made for the scene, and is compiled on its own. numba treats a
+module's globals as compile-time constants and prunes the branches that test them before it
+types a function, so a copy compiles one method in one dimension, with the contact handling
+only if the scene has planes. Integrators are composed of the derivative and the flat loops of
+:mod:`sim.kernels.integrate` (or, for large scenes, the stage passes of
+:mod:`sim.kernels.fused`); RK4 on a scene without springs takes each particle through its
+stages at once (``rk4_local``). This file itself is the copy of a 3-D ``rk4`` scene with
+planes and springs.
 
 The kernels take the state ``Y`` ``(n, 2, d)`` and the scene (:class:`sim.kernels.record.Scene`):
 
@@ -67,7 +69,7 @@ from .adaptive import (
     dp_error_norm,
 )
 from .atomic import take
-from .contact import collide_2d, collide_3d, list_contacts
+from .contact import collide_2d, collide_3d, contact_force, in_contact, list_contacts
 from .forces import (
     fixed_force,
     particle_force,
@@ -86,10 +88,12 @@ from .fused import (
     stage_verlet_predict,
 )
 from .implicit import implicit_euler_step
-from .integrate import axpy, copy_flat, kick_drift, rk4_combine
+from .integrate import axpy, copy_flat, kick_drift, rk4_combine, rk4_fixed_particle
 from .jit import inline_kernel, kernel
 from .layout import (
     DIVERGED,
+    F_CONTROL,
+    F_GRAVITY,
     M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
@@ -101,6 +105,7 @@ from .layout import (
     M_VERLET,
     M_YOSHIDA4,
     OK,
+    PP_MINV,
     STEP_LIMIT,
     STEP_UNDERFLOW,
     W_CONTACTS,
@@ -127,6 +132,7 @@ from .derivative import (  # a copy imports its own
 METHOD = M_RK4
 DIM = 3
 PLANES = True
+SPRINGS = True
 # SPEC END
 
 #: methods that list the contacts once per step and add the listed ones at every stage
@@ -184,10 +190,89 @@ def verlet(t, h, first, S, N, S0, work, lst, nc, sc):
             N[i, 1, a] = S[i, 1, a] + 0.5 * h * (K1[i, 1, a] + K2[i, 1, a])
 
 @inline_kernel
-def step(t, h, S, N, sf, nf, Wf, sc):
+def fixed_own_force(sc):
+    """Whether each particle's force is its own and, out of contact, the same at every stage:
+    the scene has gravity and the control force at most, besides its planes (no springs,
+    vortices, user field, drag or magnetic field; ``fixed_force`` without the contact test)."""
+    return fixed_force(np.int64(-1), sc.field, sc.flags, sc.sp_ij, sc.vort)
+
+
+@inline_kernel
+def takes_local(sc):
+    """Whether this scene's steps are ``rk4_local``'s: RK4 on a scene without springs (a
+    constant of the copy) and of ``fixed_own_force`` (decided once per call: the forces a
+    scene has do not change within one)."""
+    return METHOD == M_RK4 and not SPRINGS and fixed_own_force(sc)
+
+
+@inline_kernel
+def rk4_local(h, S, N, T, sc):
+    """One RK4 step of ``h`` from ``S`` into ``N`` for a scene of ``fixed_own_force``, each
+    particle taken through its four stages at once: no stage arrays, the particle read and
+    written once. A particle out of contact goes through them in registers
+    (``rk4_fixed_particle``), one in resting contact with a plane through
+    ``rk4_contact_particle``. Term for term the arithmetic of the stage-array step, so the
+    result is bitwise the same; with planes ``sc.fxv[0]`` is left holding each particle's last
+    force, for the collisions (nothing else reads it). Per particle, the stages of a force
+    that depends on the velocity (drag, magnetic) ran slower than the stage arrays' vectorised
+    loops: those scenes keep them."""
+    pp = sc.pp
+    f = sc.fxv[0]
+    grav = sc.flags[F_GRAVITY] != 0
+    control = sc.flags[F_CONTROL] != 0
+    for i in range(S.shape[0]):
+        if PLANES:
+            if in_contact(pp, S, sc.planes, i, DIM):
+                rk4_contact_particle(h, S, N, T, f, pp, sc.g, grav, sc.ctrl, control, sc.planes,
+                                     i)
+                continue
+        rk4_fixed_particle(S, N, f, pp, sc.g, grav, sc.ctrl, control, h, i, PLANES, DIM)
+
+
+@inline_kernel
+def rk4_contact_particle(h, S, N, T, f, pp, g, grav, ctrl, control, planes, i):
+    """``rk4_local``'s step of particle i in resting contact: its force (gravity, control) and
+    contact forces summed at each stage state ``T[i]`` as ``particle_forces_by_row`` and
+    ``contact_force`` sum them, k = [v, f/m], and ``N[i]`` accumulating k1 + 2 k2 + 2 k3 as
+    the streamed ``rk4_block`` does, before N[i] = S[i] + h/6 (N[i] + k4)."""
+    hh = 0.5 * h
+    c = h / 6.0
+    minv = pp[PP_MINV, i]
+    # stage 1 at S: N[i] = k1, T[i] = S[i] + h/2 k1
+    particle_force(pp, g, grav, False, control, False, ctrl, S, f, i, DIM)
+    contact_force(pp, S, S, planes, h, f, i, DIM)
+    for a in range(DIM):
+        kx = S[i, 1, a]
+        kv = f[i, a] * minv
+        N[i, 0, a] = kx
+        N[i, 1, a] = kv
+        T[i, 0, a] = S[i, 0, a] + hh * kx
+        T[i, 1, a] = S[i, 1, a] + hh * kv
+    # stages 2-4 at T: N[i] += 2 k and T[i] = S[i] + w k, then the combination
+    for k in range(3):
+        particle_force(pp, g, grav, False, control, False, ctrl, T, f, i, DIM)
+        contact_force(pp, T, S, planes, h, f, i, DIM)
+        if k < 2:
+            w = hh if k == 0 else h
+            for a in range(DIM):
+                kx = T[i, 1, a]  # read before T[i] is overwritten
+                kv = f[i, a] * minv
+                N[i, 0, a] = N[i, 0, a] + 2.0 * kx
+                N[i, 1, a] = N[i, 1, a] + 2.0 * kv
+                T[i, 0, a] = S[i, 0, a] + w * kx
+                T[i, 1, a] = S[i, 1, a] + w * kv
+        else:
+            for a in range(DIM):
+                N[i, 0, a] = S[i, 0, a] + c * (N[i, 0, a] + T[i, 1, a])
+                N[i, 1, a] = S[i, 1, a] + c * (N[i, 1, a] + f[i, a] * minv)
+
+
+@inline_kernel
+def step(t, h, S, N, sf, nf, Wf, sc, local):
     """One step of ``METHOD`` from ``S`` into ``N`` (distinct; ``sf``, ``nf`` and ``Wf`` are
     ``S``, ``N`` and ``sc.work`` seen flat): each stage's derivative goes into a row of
-    ``work``, and the states are combined in flat loops. Returns -1 when the implicit solve
+    ``work``, and the states are combined in flat loops; with ``local`` (``takes_local``) each
+    particle goes through RK4's stages at once instead. Returns -1 when the implicit solve
     broke down, else 0."""
     work = sc.work
     lst = Wf[W_CONTACTS]
@@ -205,6 +290,8 @@ def step(t, h, S, N, sf, nf, Wf, sc):
         axpy(Wf[W_TMP], sf, 0.5 * h, Wf[W_K1])
         deriv_again(t + 0.5 * h, work[W_TMP], S, work[W_K2], h, lst, nc, sc)
         axpy(nf, sf, h, Wf[W_K2])
+    elif METHOD == M_RK4 and local:
+        rk4_local(h, S, N, work[W_TMP], sc)
     elif METHOD == M_RK4:
         T = work[W_TMP]
         tmp = Wf[W_TMP]
@@ -267,9 +354,10 @@ def run_steps(Y, t0, dt, nsteps, sc, max_abs):
     bf = Wf[W_Y0]
     in_b = False  # whether the current state is in B
     done = nsteps
+    local = takes_local(sc)
     for k in range(nsteps):
         S, sf, N, nf = (B, bf, Y, yf) if in_b else (Y, yf, B, bf)
-        failed = step(t0 + k * dt, dt, S, N, sf, nf, Wf, sc)
+        failed = step(t0 + k * dt, dt, S, N, sf, nf, Wf, sc, local)
         if PLANES:
             COLLIDE(sc.pp, N, S, sc.planes, sc.fxv[0], dt)
         if failed or not bounded(nf, max_abs):
