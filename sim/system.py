@@ -347,7 +347,7 @@ class ParticleSystem:
             self._ints, self._ts = np.zeros(5, _I64), np.zeros(1)
             self._modules = {}
             self._schedule: np.ndarray | None = None  # made when a streamed step needs it
-            self._fixed_own_force = scene.fixed_own_force()
+            self._particle_run = scene.fixed_own_force() and scene.planes.shape[0] == 0
         return self._scene
 
     @property
@@ -623,7 +623,7 @@ class ParticleSystem:
         if code == M_YOSHIDA4:
             check_friction(code, self._args[8])
         module = self._modules.get(code) or self._kernels(code)
-        if use_streamed(code, self._Y.size, self._fixed_own_force):
+        if use_streamed(code, self._Y.size, self._particle_run):
             if self._schedule is None:
                 scene = self.packed()
                 blocked = scene.field == 0 and scene.vort.shape[0] == 0
@@ -724,7 +724,7 @@ class ParticleSystem:
         ``_y`` and the kernels' argument tuple shares the control and scene arrays, links a
         plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
         state = self.__dict__.copy()
-        for derived in ("_Y", "_scene", "_args", "_schedule", "_fixed_own_force", "_ints",
+        for derived in ("_Y", "_scene", "_args", "_schedule", "_particle_run", "_ints",
                         "_ts",
                         "_modules", "_stages"):
             state.pop(derived, None)

@@ -98,16 +98,16 @@ def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: 
                                                                         floor: bool) -> None:
     """The streamed kernels go in blocks: with the floor, the blocks of the first half of the
     particles have contacts from the start, those of the second half as the particles land.
-    RK4 keeps to the flat kernels at this size too, its particles' forces being their own and
-    fixed out of contact (each particle's four stages at once, ``rk4_local``), while midpoint
-    and Verlet stream, as RK4 does for the summed scene (its zero drag)."""
+    Without the floor RK4 keeps to the flat kernels at this size too, taking each particle
+    through its four stages at once (``rk4_local_run``), while midpoint and Verlet stream, as
+    RK4 does for the summed scene (its zero drag)."""
     d = 2
     n = FUSED_MIN_STATE // (2 * d) + 100
     kept, summed = _pair(d, n, seed=9, floor=floor, resting_upto=0.5)
     flat = _fixed_force_scene(d, n, seed=9, resummed=False, floor=floor, resting_upto=0.5)
     code = METHOD_CODES[method]
     assert kept.packed().fixed_own_force() and not summed.packed().fixed_own_force()
-    assert use_streamed(code, kept.state_dim, True) == (method != "rk4")
+    assert use_streamed(code, kept.state_dim, not floor) == (floor or method != "rk4")
     assert use_streamed(code, summed.state_dim, False)
     for ps in (kept, summed):
         ps.run(0.2, 1e-3, method)
@@ -115,3 +115,23 @@ def test_a_large_fixed_force_scene_moves_bitwise_as_in_the_flat_kernels(method: 
     assert status == 0
     np.testing.assert_array_equal(kept.get_state(), summed.get_state())
     np.testing.assert_array_equal(kept.get_state(), flat.get_state())
+
+
+@pytest.mark.parametrize("d", DIMS)
+@pytest.mark.parametrize("floor", [False, True])
+def test_a_fixed_force_scene_diverges_where_a_summed_one_does(d: int, floor: bool) -> None:
+    """A control force that carries particles past ``max_abs``: the scene stepped particle by
+    particle (``rk4_local``; in one kernel call without planes) stops at the same step as its
+    summed twin, with the same last finite state, time and error."""
+    errors = []
+    for ps in _pair(d, 9, seed=2, floor=floor):
+        ps.max_abs = 50.0
+        ps.set_control(np.full((9, d), 1e4))
+        with pytest.raises(sim.DivergenceError) as info:
+            ps.run(1.0, 1e-3, "rk4")
+        errors.append((ps.t, ps.get_state(), str(info.value)))
+    (t_kept, y_kept, msg_kept), (t_summed, y_summed, msg_summed) = errors
+    assert t_kept == t_summed and 0.0 < t_kept < 1.0
+    np.testing.assert_array_equal(y_kept, y_summed)
+    assert np.isfinite(y_kept).all() and np.abs(y_kept).max() <= 50.0
+    assert msg_kept == msg_summed

@@ -86,23 +86,15 @@ def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
     stage adds the forces of the listed particles only: a scene with planes but few contacts
     then pays for its planes once per step, not once per stage."""
     for i in range(lo, hi):
-        if in_contact(pp, Yc, planes, i, d):
-            out[count] = i
-            count += 1
+        if pp[PP_MINV, i] == 0.0:
+            continue
+        for p in range(planes.shape[0]):
+            dist, vn = _dist_vn(Yc, i, planes, p, d)
+            if not (abs(dist) >= planes[p, PL_EPS] or abs(vn) >= planes[p, PL_REST]):
+                out[count] = i
+                count += 1
+                break
     return count
-
-
-@inline_kernel
-def in_contact(pp, Yc, planes, i, d):
-    """Whether free particle i is in resting contact with some plane in state ``Yc``: the
-    test by which ``contact_force`` adds a plane's forces and ``list_contacts`` lists."""
-    if pp[PP_MINV, i] == 0.0:
-        return False
-    for p in range(planes.shape[0]):
-        dist, vn = _dist_vn(Yc, i, planes, p, d)
-        if not (abs(dist) >= planes[p, PL_EPS] or abs(vn) >= planes[p, PL_REST]):
-            return True
-    return False
 
 
 @kernel

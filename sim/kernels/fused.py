@@ -257,14 +257,14 @@ def particle_flags(flags):
 FUSED_MIN_STATE = 32_768
 
 
-def use_streamed(method: int, state_size: int, fixed_own_force: bool = False) -> bool:
+def use_streamed(method: int, state_size: int, particle_run: bool = False) -> bool:
     """Whether the streamed kernels (``advance_streamed`` of :mod:`sim.kernels.steps`) are
     the faster ones for integrator code ``method`` on a state of ``state_size`` (= 2 n d)
     entries (plain Python, for the callers). Not for RK4 on a scene of gravity and control
-    forces (and planes) only (``fixed_own_force``): its flat step takes each particle through
-    the four stages at once (``rk4_local``), reading and writing it once, which no blocking
+    forces without planes (``particle_run``): its flat kernel takes each particle through the
+    four stages at once (``rk4_local_run``), reading and writing it once, which no blocking
     beats."""
-    if fixed_own_force and method == M_RK4:
+    if particle_run and method == M_RK4:
         return False
     return method in STREAMED_METHODS and state_size >= FUSED_MIN_STATE
 

@@ -69,7 +69,7 @@ from .adaptive import (
     dp_error_norm,
 )
 from .atomic import take
-from .contact import collide_2d, collide_3d, contact_force, in_contact, list_contacts
+from .contact import collide_2d, collide_3d, list_contacts
 from .forces import (
     fixed_force,
     particle_force,
@@ -105,7 +105,6 @@ from .layout import (
     M_VERLET,
     M_YOSHIDA4,
     OK,
-    PP_MINV,
     STEP_LIMIT,
     STEP_UNDERFLOW,
     W_CONTACTS,
@@ -205,75 +204,53 @@ def takes_local(sc):
     return METHOD == M_RK4 and not SPRINGS and fixed_own_force(sc)
 
 
-@inline_kernel
-def rk4_local(h, S, N, T, sc):
-    """One RK4 step of ``h`` from ``S`` into ``N`` for a scene of ``fixed_own_force``, each
-    particle taken through its four stages at once: no stage arrays, the particle read and
-    written once. A particle out of contact goes through them in registers
-    (``rk4_fixed_particle``), one in resting contact with a plane through
-    ``rk4_contact_particle``. Term for term the arithmetic of the stage-array step, so the
-    result is bitwise the same; with planes ``sc.fxv[0]`` is left holding each particle's last
-    force, for the collisions (nothing else reads it). Per particle, the stages of a force
-    that depends on the velocity (drag, magnetic) ran slower than the stage arrays' vectorised
-    loops: those scenes keep them."""
-    pp = sc.pp
-    f = sc.fxv[0]
-    grav = sc.flags[F_GRAVITY] != 0
-    control = sc.flags[F_CONTROL] != 0
+@kernel
+def rk4_local(h, S, N, f, pp, g, grav, ctrl, control, keep_force):
+    """One RK4 step of ``h`` from ``S`` into ``N`` for a scene of ``fixed_own_force`` with no
+    particle in contact, each particle taken through its four stages at once in registers
+    (``rk4_fixed_particle``): no stage arrays, the particle read and written once. Term for
+    term the arithmetic of the stage-array step, so the result is bitwise the same; with
+    ``keep_force`` (a scene with planes) ``f`` is left holding each particle's force, for the
+    collisions (nothing else reads it). A kernel of its own: inlined into the step it took
+    numba about 1 s more to compile. A step with a particle in resting contact takes the
+    stage arrays: a per-particle path for contacts took numba 10 s more to compile per scene,
+    and per particle the stages of a force that depends on the velocity (drag, magnetic) ran
+    slower than the stage arrays' vectorised loops, so those scenes keep them."""
     for i in range(S.shape[0]):
-        if PLANES:
-            if in_contact(pp, S, sc.planes, i, DIM):
-                rk4_contact_particle(h, S, N, T, f, pp, sc.g, grav, sc.ctrl, control, sc.planes,
-                                     i)
-                continue
-        rk4_fixed_particle(S, N, f, pp, sc.g, grav, sc.ctrl, control, h, i, PLANES, DIM)
+        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, keep_force, DIM)
 
 
-@inline_kernel
-def rk4_contact_particle(h, S, N, T, f, pp, g, grav, ctrl, control, planes, i):
-    """``rk4_local``'s step of particle i in resting contact: its force (gravity, control) and
-    contact forces summed at each stage state ``T[i]`` as ``particle_forces_by_row`` and
-    ``contact_force`` sum them, k = [v, f/m], and ``N[i]`` accumulating k1 + 2 k2 + 2 k3 as
-    the streamed ``rk4_block`` does, before N[i] = S[i] + h/6 (N[i] + k4)."""
-    hh = 0.5 * h
-    c = h / 6.0
-    minv = pp[PP_MINV, i]
-    # stage 1 at S: N[i] = k1, T[i] = S[i] + h/2 k1
-    particle_force(pp, g, grav, False, control, False, ctrl, S, f, i, DIM)
-    contact_force(pp, S, S, planes, h, f, i, DIM)
-    for a in range(DIM):
-        kx = S[i, 1, a]
-        kv = f[i, a] * minv
-        N[i, 0, a] = kx
-        N[i, 1, a] = kv
-        T[i, 0, a] = S[i, 0, a] + hh * kx
-        T[i, 1, a] = S[i, 1, a] + hh * kv
-    # stages 2-4 at T: N[i] += 2 k and T[i] = S[i] + w k, then the combination
-    for k in range(3):
-        particle_force(pp, g, grav, False, control, False, ctrl, T, f, i, DIM)
-        contact_force(pp, T, S, planes, h, f, i, DIM)
-        if k < 2:
-            w = hh if k == 0 else h
-            for a in range(DIM):
-                kx = T[i, 1, a]  # read before T[i] is overwritten
-                kv = f[i, a] * minv
-                N[i, 0, a] = N[i, 0, a] + 2.0 * kx
-                N[i, 1, a] = N[i, 1, a] + 2.0 * kv
-                T[i, 0, a] = S[i, 0, a] + w * kx
-                T[i, 1, a] = S[i, 1, a] + w * kv
-        else:
-            for a in range(DIM):
-                N[i, 0, a] = S[i, 0, a] + c * (N[i, 0, a] + T[i, 1, a])
-                N[i, 1, a] = S[i, 1, a] + c * (N[i, 1, a] + f[i, a] * minv)
+@kernel
+def rk4_local_run(Y, B, dt, nsteps, max_abs, f, pp, g, grav, ctrl, control):
+    """``run_steps`` for a scene of ``fixed_own_force`` without planes: ``nsteps`` steps of
+    ``rk4_local``'s arithmetic in one call (a call per step cost a small scene a third of its
+    time), alternating between ``Y`` and ``B`` as ``run_steps`` does; (status, steps done),
+    the final state, or the last finite one, left in ``Y``."""
+    size = Y.size
+    yf = Y.reshape(size)
+    bf = B.reshape(size)
+    in_b = False
+    done = nsteps
+    for k in range(nsteps):
+        S, N, nf = (B, Y, yf) if in_b else (Y, B, bf)
+        for i in range(S.shape[0]):
+            rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, dt, i, False, DIM)
+        if not bounded(nf, max_abs):
+            done = k
+            break
+        in_b = not in_b
+    if in_b:
+        copy_flat(yf, bf)
+    return (OK if done == nsteps else DIVERGED), done
 
 
 @inline_kernel
 def step(t, h, S, N, sf, nf, Wf, sc, local):
     """One step of ``METHOD`` from ``S`` into ``N`` (distinct; ``sf``, ``nf`` and ``Wf`` are
     ``S``, ``N`` and ``sc.work`` seen flat): each stage's derivative goes into a row of
-    ``work``, and the states are combined in flat loops; with ``local`` (``takes_local``) each
-    particle goes through RK4's stages at once instead. Returns -1 when the implicit solve
-    broke down, else 0."""
+    ``work``, and the states are combined in flat loops; with ``local`` (``takes_local``)
+    and no particle in contact, each particle goes through RK4's stages at once instead.
+    Returns -1 when the implicit solve broke down, else 0."""
     work = sc.work
     lst = Wf[W_CONTACTS]
     nc = contacts_of(S, sc, lst)
@@ -290,8 +267,9 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         axpy(Wf[W_TMP], sf, 0.5 * h, Wf[W_K1])
         deriv_again(t + 0.5 * h, work[W_TMP], S, work[W_K2], h, lst, nc, sc)
         axpy(nf, sf, h, Wf[W_K2])
-    elif METHOD == M_RK4 and local:
-        rk4_local(h, S, N, work[W_TMP], sc)
+    elif METHOD == M_RK4 and local and nc <= 0:  # no contact in this step (-1: no planes)
+        rk4_local(h, S, N, sc.fxv[0], sc.pp, sc.g, sc.flags[F_GRAVITY] != 0, sc.ctrl,
+                  sc.flags[F_CONTROL] != 0, PLANES)
     elif METHOD == M_RK4:
         T = work[W_TMP]
         tmp = Wf[W_TMP]
@@ -352,9 +330,12 @@ def run_steps(Y, t0, dt, nsteps, sc, max_abs):
     yf = Y.reshape(size)
     B = sc.work[W_Y0]
     bf = Wf[W_Y0]
+    local = takes_local(sc)
+    if not PLANES and local:
+        return rk4_local_run(Y, B, dt, nsteps, max_abs, sc.fxv[0], sc.pp, sc.g,
+                             sc.flags[F_GRAVITY] != 0, sc.ctrl, sc.flags[F_CONTROL] != 0)
     in_b = False  # whether the current state is in B
     done = nsteps
-    local = takes_local(sc)
     for k in range(nsteps):
         S, sf, N, nf = (B, bf, Y, yf) if in_b else (Y, yf, B, bf)
         failed = step(t0 + k * dt, dt, S, N, sf, nf, Wf, sc, local)
