@@ -134,6 +134,12 @@ PLANES = True
 SPRINGS = True
 # SPEC END
 
+#: RK4 on a scene without springs may step particle by particle (``takes_local``): a step at a
+#: time where the scene has planes (``rk4_local``), the whole run in one call where it has none
+#: (``rk4_local_run``); plain constants, so numba prunes the paths a copy cannot take
+RK4_LOCAL_STEP = METHOD == M_RK4 and not SPRINGS and PLANES
+RK4_LOCAL_RUN = METHOD == M_RK4 and not SPRINGS and not PLANES
+
 #: methods that list the contacts once per step and add the listed ones at every stage
 LISTS_CONTACTS = PLANES and (METHOD == M_MIDPOINT or METHOD == M_RK4 or METHOD == M_VERLET
                              or METHOD == M_YOSHIDA4 or METHOD == M_BLANES_MOAN4
@@ -205,37 +211,60 @@ def takes_local(sc):
 
 
 @kernel
-def rk4_local(h, S, N, f, pp, g, grav, ctrl, control, keep_force):
-    """One RK4 step of ``h`` from ``S`` into ``N`` for a scene of ``fixed_own_force`` with no
-    particle in contact, each particle taken through its four stages at once in registers
-    (``rk4_fixed_particle``): no stage arrays, the particle read and written once. Term for
-    term the arithmetic of the stage-array step, so the result is bitwise the same; with
-    ``keep_force`` (a scene with planes) ``f`` is left holding each particle's force, for the
-    collisions (nothing else reads it). A kernel of its own: inlined into the step it took
-    numba about 1 s more to compile. A step with a particle in resting contact takes the
-    stage arrays: a per-particle path for contacts took numba 10 s more to compile per scene,
-    and per particle the stages of a force that depends on the velocity (drag, magnetic) ran
-    slower than the stage arrays' vectorised loops, so those scenes keep them."""
+def rk4_local(h, S, N, f, pp, g, grav, ctrl, control):
+    """One RK4 step of ``h`` from ``S`` into ``N`` for a scene of ``fixed_own_force`` with
+    planes and no particle in contact, each particle taken through its four stages at once in
+    registers (``rk4_fixed_particle``): no stage arrays, the particle read and written once.
+    Term for term the arithmetic of the stage-array step, so the result is bitwise the same;
+    ``f`` is left holding each particle's force, for the collisions. A kernel of its own:
+    inlined into the step it took numba about 1 s more to compile. A step with a particle in
+    resting contact takes the stage arrays: a per-particle path for contacts took numba 10 s
+    more to compile per scene, and per particle the stages of a force that depends on the
+    velocity (drag, magnetic) ran slower than the stage arrays' vectorised loops, so those
+    scenes keep them."""
     for i in range(S.shape[0]):
-        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, keep_force, DIM)
+        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, True, DIM)
+
+
+@inline_kernel
+def _local_block(S, N, nf, f, pp, g, grav, ctrl, control, h, max_abs):
+    """``rk4_fixed_particle`` over the particles of ``S`` (a block's views); whether their new
+    state ``N`` (``nf`` seen flat) is bounded (finite, at most ``max_abs``)."""
+    for i in range(S.shape[0]):
+        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, False, DIM)
+    return bounded(nf, max_abs)
+
+
+#: particles per block of ``rk4_local_run``: a block's new state is checked against max_abs
+#: while it is in the L1 cache, not read again from memory after the whole step
+LOCAL_BLOCK = 512
 
 
 @kernel
 def rk4_local_run(Y, B, dt, nsteps, max_abs, f, pp, g, grav, ctrl, control):
     """``run_steps`` for a scene of ``fixed_own_force`` without planes: ``nsteps`` steps of
     ``rk4_local``'s arithmetic in one call (a call per step cost a small scene a third of its
-    time), alternating between ``Y`` and ``B`` as ``run_steps`` does; (status, steps done),
-    the final state, or the last finite one, left in ``Y``."""
+    time), alternating between ``Y`` and ``B`` as ``run_steps`` does, in blocks of
+    ``LOCAL_BLOCK`` particles; (status, steps done), the final state, or the last finite one,
+    left in ``Y``."""
     size = Y.size
+    n = Y.shape[0]
+    row = 2 * DIM  # state entries per particle
     yf = Y.reshape(size)
     bf = B.reshape(size)
     in_b = False
     done = nsteps
     for k in range(nsteps):
         S, N, nf = (B, Y, yf) if in_b else (Y, B, bf)
-        for i in range(S.shape[0]):
-            rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, dt, i, False, DIM)
-        if not bounded(nf, max_abs):
+        if n <= LOCAL_BLOCK:  # one block: no views to make (they cost n = 8 a tenth)
+            ok = _local_block(S, N, nf, f, pp, g, grav, ctrl, control, dt, max_abs)
+        else:
+            ok = True
+            for lo in range(0, n, LOCAL_BLOCK):  # each block's bound checked in the cache
+                hi = min(lo + LOCAL_BLOCK, n)
+                ok &= _local_block(S[lo:hi], N[lo:hi], nf[lo * row:hi * row], f[lo:hi],
+                                   pp[:, lo:hi], g, grav, ctrl[lo:hi], control, dt, max_abs)
+        if not ok:
             done = k
             break
         in_b = not in_b
@@ -267,10 +296,12 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         axpy(Wf[W_TMP], sf, 0.5 * h, Wf[W_K1])
         deriv_again(t + 0.5 * h, work[W_TMP], S, work[W_K2], h, lst, nc, sc)
         axpy(nf, sf, h, Wf[W_K2])
-    elif METHOD == M_RK4 and local and nc <= 0:  # no contact in this step (-1: no planes)
-        rk4_local(h, S, N, sc.fxv[0], sc.pp, sc.g, sc.flags[F_GRAVITY] != 0, sc.ctrl,
-                  sc.flags[F_CONTROL] != 0, PLANES)
     elif METHOD == M_RK4:
+        if RK4_LOCAL_STEP:
+            if local and nc == 0:  # no particle in contact in this step
+                rk4_local(h, S, N, sc.fxv[0], sc.pp, sc.g, sc.flags[F_GRAVITY] != 0, sc.ctrl,
+                          sc.flags[F_CONTROL] != 0)
+                return 0
         T = work[W_TMP]
         tmp = Wf[W_TMP]
         deriv(t, S, S, K1, h, lst, nc, sc)
@@ -331,9 +362,10 @@ def run_steps(Y, t0, dt, nsteps, sc, max_abs):
     B = sc.work[W_Y0]
     bf = Wf[W_Y0]
     local = takes_local(sc)
-    if not PLANES and local:
-        return rk4_local_run(Y, B, dt, nsteps, max_abs, sc.fxv[0], sc.pp, sc.g,
-                             sc.flags[F_GRAVITY] != 0, sc.ctrl, sc.flags[F_CONTROL] != 0)
+    if RK4_LOCAL_RUN:
+        if local:
+            return rk4_local_run(Y, B, dt, nsteps, max_abs, sc.fxv[0], sc.pp, sc.g,
+                                 sc.flags[F_GRAVITY] != 0, sc.ctrl, sc.flags[F_CONTROL] != 0)
     in_b = False  # whether the current state is in B
     done = nsteps
     for k in range(nsteps):
