@@ -38,7 +38,8 @@ def test_quick_report_prints_every_method_and_each_scene_ratio(
     assert speed.main(["--quick"]) == 0
     text = capsys.readouterr().out
     for method in (m for m in sim.METHODS if m not in sim.ADAPTIVE_METHODS):
-        row = re.search(rf"^{method}\s+([\d.]+)\s+([\d.]+)\s*$", text, flags=re.M)
+        row = re.search(rf"^{method}\s+([\d.]+)\s+([\d.]+)(?:  \(frictionless floor\))?$",
+                        text, flags=re.M)
         assert row and all(float(v) > 0 for v in row.groups()), method
     ratios = dict(re.findall(r"^  (.+?)\s+[\d.]+\s+([\d.]+) x full$", text, flags=re.M))
     assert float(ratios["full chain scene"]) == 1.0

@@ -36,8 +36,9 @@ from sim.bench.timing import K, interleaved, paired_ratio
 
 
 def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
-                floor: bool = True) -> sim.ParticleSystem:
-    """A chain of ``n`` unit masses 0.1 m apart, 1 m above a floor, under gravity."""
+                floor: bool = True, friction: float = 0.3) -> sim.ParticleSystem:
+    """A chain of ``n`` unit masses 0.1 m apart, 1 m above a floor (Coulomb coefficient
+    ``friction``), under gravity."""
     x = np.zeros((n, d))
     x[:, 0] = 0.1 * np.arange(n)
     x[:, 1] = 1.0
@@ -53,8 +54,12 @@ def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
     if floor:
         normal = np.zeros(d)
         normal[1] = 1.0
-        ps.add(sim.Plane(np.zeros(d), normal, restitution=0.5, friction=0.3))
+        ps.add(sim.Plane(np.zeros(d), normal, restitution=0.5, friction=friction))
     return ps
+
+
+#: the chain's floor friction for the methods that refuse friction (``check_friction``)
+FLOOR_FRICTION = {"yoshida4": 0.0}
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -295,14 +300,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'method':<18}" + "".join(f"{'n=' + str(n):>12}" for n in sizes))
     # an even number of steps: the streamed kernels alternate two state buffers and copy back
     # after an odd count
+    # yoshida4 refuses a plane with friction (sim.system.check_friction): its floor has none
     timers: dict[object, Callable[[], float]] = {
-        (method, n): scene_timer(chain_scene(n), method, 2 * max(3, min(10_000, 250_000 // n)))
+        (method, n): scene_timer(chain_scene(n, friction=FLOOR_FRICTION.get(method, 0.3)),
+                                 method, 2 * max(3, min(10_000, 250_000 // n)))
         for method in methods for n in sizes}
     timers["core"] = core_timer()
     table = interleaved(timers, repeats)
     for method in methods:
         row = [statistics.median(table[method, n]) for n in sizes]
-        print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row))
+        note = "  (frictionless floor)" if method in FLOOR_FRICTION else ""
+        print(f"{method:<18}" + "".join(f"{v:>12.1f}" for v in row) + note)
     bus.append(memory_gbs())
     core = table["core"]
     print("\nMachine check, not the simulator: an in-cache triad took "
