@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from .config import config_path
-from .rllib_engine import build_config, load_rllib_config
+from .rllib_engine import NORMALIZE, build_config, load_rllib_config
 from .vec import short_id
 
 
@@ -27,6 +27,7 @@ def sampling_rate(env: str, runners: int, per_runner: int, mode: str, steps: int
     """Median env steps per second of ``runners`` env runners of ``per_runner`` copies each
     sampling ``steps`` env steps per round (``mode``: ``"vector_entry_point"`` or ``"sync"``)."""
     cfg = load_rllib_config(config_path(short_id(env)), "ppo")
+    cfg["normalize"] = dict(NORMALIZE)  # both modes alike: no observation or reward filter
     algo = build_config(env, "ppo", cfg, seed=0, env_runners=runners,
                         envs_per_runner=per_runner, vectorize=mode).build_algo()
 
