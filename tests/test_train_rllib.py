@@ -148,10 +148,12 @@ def test_obs_filter_computes_as_rllibs_mean_std_filter() -> None:
     assert np.abs(expected).max() == 3.0  # the clip is taken from the state
 
 
-def test_normalised_run_saves_the_filter_load_policy_applies(tmp_path: Path) -> None:
+def test_normalised_run_saves_the_filter_load_policy_applies(cluster: Cluster,
+                                                            tmp_path: Path) -> None:
     """A run with ``normalize.norm_obs``: the checkpoint's policy filters observations with
     the statistics training ended with (not raw, not fresh ones), and acts as the policy of
-    the training algorithm did."""
+    the training algorithm did. (On the module's cluster: an algorithm built without one
+    starts a Ray instance of its own, which the cluster's ``ray.init`` then refuses.)"""
     cfg = load_rllib_config(config_path("ChainLift-v0"), "ppo")
     assert cfg["normalize"]["norm_obs"] and cfg["normalize"]["norm_reward"]
     cfg["training"] = {**cfg["training"], "train_batch_size_per_learner": 256,
