@@ -17,18 +17,21 @@ from numba import njit
 
 from sim.kernels.forces import RUN_CHUNK, RUN_MIN, add_spring, add_spring_range
 from sim.kernels.layout import SP_KD, SP_KS, SP_REST, SP_ROWS
+from sim.kernels.record import springs_of
 
 
-@njit(error_model="numpy")  # as the kernels: 1 / 0 is inf, not an exception
+@njit(error_model="numpy", _nrt=False)  # as the kernels: 1 / 0 is inf, not an exception
 def _one_by_one(Y, sp_ij, sp_par, f):
+    springs = springs_of(sp_ij, sp_par)
     for s in range(sp_ij.shape[0]):
-        add_spring(Y, sp_ij[s, 0], sp_ij[s, 1], sp_par, s, f, Y.shape[2])
+        add_spring(Y, sp_ij[s, 0], sp_ij[s, 1], springs, s, f, Y.shape[2])
 
 
-@njit(error_model="numpy")  # as the kernels: 1 / 0 is inf, not an exception
+@njit(error_model="numpy", _nrt=False)  # as the kernels: 1 / 0 is inf, not an exception
 def _ranges(Y, sp_ij, sp_par, cuts, f, g):
+    springs = springs_of(sp_ij, sp_par)
     for c in range(cuts.shape[0] - 1):
-        add_spring_range(Y, sp_ij, sp_par, cuts[c], cuts[c + 1], f, g, Y.shape[2])
+        add_spring_range(Y, springs, cuts[c], cuts[c + 1], f, g, Y.shape[2])
 
 
 def _springs_of(runs: list[tuple[int, int, int]]) -> np.ndarray:

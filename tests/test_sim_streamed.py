@@ -20,7 +20,7 @@ import sim
 from sim.kernels.contact import list_contacts
 from sim.kernels.fused import FUSED_MIN_STATE, stage_schedule, use_streamed
 from sim.kernels.layout import PL_EPS, PL_N, PL_P, PL_REST, PP_MINV, SP_KS
-from sim.kernels.record import Scene
+from sim.kernels.record import Scene, particles_view, planes_view
 from sim.system import METHOD_CODES
 
 N = 7
@@ -102,7 +102,7 @@ def test_contact_list_names_the_particles_in_contact_and_gives_the_same_derivati
     _, pp, *_, planes, _, _ = args
     Y = ps.get_state().reshape(ps.n, 2, d)
     lst = np.full(ps.n, -1.0)
-    count = list_contacts(pp, Y, planes, lst, 0, ps.n, 0, d)
+    count = list_contacts(particles_view(pp), Y, planes_view(planes), lst, 0, ps.n, 0, d)
     want = _in_contact(ps)
     assert len(want) >= 2  # the scene puts particles on its planes
     assert sorted(lst[:count].astype(int).tolist()) == want

@@ -1,29 +1,32 @@
 """Point-plane collision and contact kernels (Witkin & Baraff, "Collision and Response").
 
-A plane is a point P and a unit normal N; the free side is (x - P) . N > 0.
+A plane is a point P and a unit normal N; the free side is (x - P) . N > 0. The kernels read the
+particles and planes through their named views (``Particles``, ``Planes`` of
+:mod:`sim.kernels.record`): ``particles`` and ``planes`` below.
 """
 
 import math
 
 from .jit import inline_kernel, kernel
-from .layout import PL_EPS, PL_KF, PL_KR, PL_N, PL_P, PL_REST, PP_M, PP_MINV
+from .record import particles_of, planes_of
 
 STICK_FRACTION = 1e-3  # a contact slides when |v_t| > STICK_FRACTION * rest speed
 
 
 @inline_kernel
 def _dist_vn(Y, i, planes, p, d):
+    """Particle i's signed distance (m) from plane p and its normal velocity (m/s)."""
     dist = 0.0
     vn = 0.0
     for a in range(d):
-        na = planes[p, PL_N + a]
-        dist += (Y[i, 0, a] - planes[p, PL_P + a]) * na
+        na = planes.normal[p, a]
+        dist += (Y[i, 0, a] - planes.point[p, a]) * na
         vn += Y[i, 1, a] * na
     return dist, vn
 
 
 @inline_kernel
-def contact_force(pp, Y, Yc, planes, h, f, i, d):
+def contact_force(particles, Y, Yc, planes, h, f, i, d):
     """Add to ``f[i]`` the constraint and friction forces of particle i's resting contacts.
 
     Called after every other force is in ``f``. Particle i is in contact with a plane when, in
@@ -34,38 +37,39 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
     particle but never reverse it (h = 0 means no cap). A particle at rest along the plane stays
     at rest while |F_T| <= kf (-N . F) (static friction).
     """
-    if pp[PP_MINV, i] == 0.0:
+    if particles.inv_mass[i] == 0.0:
         return
-    for p in range(planes.shape[0]):
-        vrest = planes[p, PL_REST]
+    normal = planes.normal
+    for p in range(normal.shape[0]):
+        vrest = planes.rest_speed[p]
         dist, vn = _dist_vn(Yc, i, planes, p, d)
-        if abs(dist) >= planes[p, PL_EPS] or abs(vn) >= vrest:
+        if abs(dist) >= planes.eps[p] or abs(vn) >= vrest:
             continue
         vn = 0.0
         for a in range(d):
-            vn += Y[i, 1, a] * planes[p, PL_N + a]
+            vn += Y[i, 1, a] * normal[p, a]
         fn = 0.0
         for a in range(d):
-            fn += f[i, a] * planes[p, PL_N + a]
+            fn += f[i, a] * normal[p, a]
         if fn >= 0.0:
             continue
         for a in range(d):
-            f[i, a] -= fn * planes[p, PL_N + a]
-        kf = planes[p, PL_KF]
+            f[i, a] -= fn * normal[p, a]
+        kf = planes.friction[p]
         if kf == 0.0:
             continue
         fmax = -kf * fn
         vt2 = 0.0
         for a in range(d):
-            vta = Y[i, 1, a] - vn * planes[p, PL_N + a]
+            vta = Y[i, 1, a] - vn * normal[p, a]
             vt2 += vta * vta
         vt = math.sqrt(vt2)
         if vt > STICK_FRACTION * vrest:
             mag = fmax
             if h > 0.0:
-                mag = min(fmax, pp[PP_M, i] * vt / h)
+                mag = min(fmax, particles.mass[i] * vt / h)
             for a in range(d):
-                f[i, a] -= mag * (Y[i, 1, a] - vn * planes[p, PL_N + a]) / vt
+                f[i, a] -= mag * (Y[i, 1, a] - vn * normal[p, a]) / vt
         else:
             ft2 = 0.0
             for a in range(d):
@@ -77,7 +81,7 @@ def contact_force(pp, Y, Yc, planes, h, f, i, d):
 
 
 @inline_kernel
-def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
+def list_contacts(particles, Yc, planes, out, lo, hi, count, d):
     """Write into ``out`` the indices of particles ``lo`` to ``hi - 1`` in resting contact with
     some plane in state ``Yc`` (the test of ``contact_force``), appended to the ``count`` already
     in ``out``; returns the new count (``d`` a constant once inlined).
@@ -86,11 +90,11 @@ def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
     stage adds the forces of the listed particles only: a scene with planes but few contacts
     then pays for its planes once per step, not once per stage."""
     for i in range(lo, hi):
-        if pp[PP_MINV, i] == 0.0:
+        if particles.inv_mass[i] == 0.0:
             continue
-        for p in range(planes.shape[0]):
+        for p in range(planes.eps.shape[0]):
             dist, vn = _dist_vn(Yc, i, planes, p, d)
-            if not (abs(dist) >= planes[p, PL_EPS] or abs(vn) >= planes[p, PL_REST]):
+            if not (abs(dist) >= planes.eps[p] or abs(vn) >= planes.rest_speed[p]):
                 out[count] = i
                 count += 1
                 break
@@ -101,20 +105,24 @@ def list_contacts(pp, Yc, planes, out, lo, hi, count, d):
 def collide_2d(pp, Y, Y0, planes, f, h):
     """Collision response after a step of length ``h`` for every particle of a 2-D scene;
     ``Y0`` is the state at the start of the step and ``f`` the force (N) of the step's last
-    derivative evaluation (see ``collide_particle``)."""
+    derivative evaluation (see ``collide_particle``); ``pp`` and ``planes`` packed."""
+    particles = particles_of(pp)
+    named = planes_of(planes)
     for i in range(Y.shape[0]):
-        collide_particle(pp, Y, Y0, planes, f, h, i, 2)
+        collide_particle(particles, Y, Y0, named, f, h, i, 2)
 
 
 @kernel
 def collide_3d(pp, Y, Y0, planes, f, h):
     """``collide_2d`` for a 3-D scene."""
+    particles = particles_of(pp)
+    named = planes_of(planes)
     for i in range(Y.shape[0]):
-        collide_particle(pp, Y, Y0, planes, f, h, i, 3)
+        collide_particle(particles, Y, Y0, named, f, h, i, 3)
 
 
 @inline_kernel
-def collide_particle(pp, Y, Y0, planes, f, h, i, d):
+def collide_particle(particles, Y, Y0, planes, f, h, i, d):
     """Collision response of particle i after a step of length ``h``, the planes in order
     (``d`` a constant once inlined); ``Y0`` is the state at the start of the step and ``f`` the
     force (N) of the step's last derivative evaluation.
@@ -135,21 +143,22 @@ def collide_particle(pp, Y, Y0, planes, f, h, i, d):
     speed at which ``contact_force`` switches to static friction), stops sliding: its tangential
     velocity is set to 0.
     """
-    if pp[PP_MINV, i] == 0.0:
+    if particles.inv_mass[i] == 0.0:
         return
-    for p in range(planes.shape[0]):
-        eps = planes[p, PL_EPS]
-        vrest = planes[p, PL_REST]
-        kr = planes[p, PL_KR]
-        kf = planes[p, PL_KF]
+    normal = planes.normal
+    for p in range(normal.shape[0]):
+        eps = planes.eps[p]
+        vrest = planes.rest_speed[p]
+        kr = planes.restitution[p]
+        kf = planes.friction[p]
         dist, vn = _dist_vn(Y, i, planes, p, d)
         if dist >= eps:
             continue
         if vn < 0.0:
             an = 0.0  # normal acceleration from the forces
             for a in range(d):
-                an += f[i, a] * planes[p, PL_N + a]
-            an *= pp[PP_MINV, i]
+                an += f[i, a] * normal[p, a]
+            an *= particles.inv_mass[i]
             vin2 = vn * vn
             if dist < 0.0:
                 vin2 = max(0.0, vin2 - 2.0 * an * dist)
@@ -157,13 +166,13 @@ def collide_particle(pp, Y, Y0, planes, f, h, i, d):
             if vnew < vrest + 2.0 * max(0.0, -an) * h:
                 vnew = 0.0
             for a in range(d):
-                na = planes[p, PL_N + a]
+                na = normal[p, a]
                 Y[i, 0, a] -= dist * na
                 Y[i, 1, a] += (vnew - vn) * na
             vn = vnew
         elif dist < 0.0:
             for a in range(d):
-                Y[i, 0, a] -= dist * planes[p, PL_N + a]
+                Y[i, 0, a] -= dist * normal[p, a]
         if kf == 0.0 or abs(vn) >= vrest:
             continue
         dist0, vn0 = _dist_vn(Y0, i, planes, p, d)
@@ -172,10 +181,10 @@ def collide_particle(pp, Y, Y0, planes, f, h, i, d):
         dot = 0.0
         vt2 = 0.0
         for a in range(d):
-            na = planes[p, PL_N + a]
+            na = normal[p, a]
             vta = Y[i, 1, a] - vn * na
             dot += vta * (Y0[i, 1, a] - vn0 * na)
             vt2 += vta * vta
         if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
             for a in range(d):
-                Y[i, 1, a] = vn * planes[p, PL_N + a]
+                Y[i, 1, a] = vn * normal[p, a]

@@ -32,8 +32,7 @@ from .forces import (
 )
 from .integrate import gather_particle
 from .jit import inline_kernel, kernel
-from .layout import PP_DRAG, PP_M, PP_MINV
-from .record import Scene
+from .record import Scene, particles_of, planes_of, springs_of
 
 #: values of ``SPRINGS``: none; fewer than ``sim.kernels.forces.CALL_MIN`` (added inline, one
 #: by one); more (``add_spring_range``: chains' runs vectorised)
@@ -55,13 +54,15 @@ ADD_VORTICES = add_vortices_2d if DIM == 2 else add_vortices_3d
 @inline_kernel
 def coupled_forces(t, Y, sc, f):
     """Add the springs, vortices and user field the scene has into ``f``."""
+    springs = springs_of(sc.sp_ij, sc.sp_par)
+    ends = springs.ends
     if SPRINGS == FEW_SPRINGS:
-        for s in range(sc.sp_ij.shape[0]):
-            add_spring(Y, sc.sp_ij[s, 0], sc.sp_ij[s, 1], sc.sp_par, s, f, DIM)
+        for s in range(ends.shape[0]):
+            add_spring(Y, ends[s, 0], ends[s, 1], springs, s, f, DIM)
     elif SPRINGS == MANY_SPRINGS:  # as add_spring_span does for so many
         scratch = sc.fxv[1:]
-        add_spring_range(Y, sc.sp_ij, sc.sp_par, np.int64(0), sc.sp_ij.shape[0], f,
-                         scratch.reshape(scratch.size), DIM)
+        add_spring_range(Y, springs, np.int64(0), ends.shape[0], f, scratch.reshape(scratch.size),
+                         DIM)
     if sc.vort.shape[0] > 0:
         ADD_VORTICES(Y, sc.vort, f)
     if sc.field != 0:
@@ -78,21 +79,21 @@ def derivative(t, Y, Yc, D, h, lst, nc, sc):
     in contact are the first ``nc`` of ``lst`` (``contacts_of``), with -1 every particle is
     tested; ``h`` is the step the derivative serves (it caps friction). Inlined where it is
     called (``deriv`` is the called kernel): see ``deriv``."""
-    pp = sc.pp
+    particles = particles_of(sc.pp)
+    planes = planes_of(sc.planes)
     f = sc.fxv[0]
-    particle_forces_by_row(pp[PP_M], pp[PP_MINV], pp[PP_DRAG], pp, sc.g, sc.flags, sc.ctrl, Y,
-                           f, DIM)
+    particle_forces_by_row(particles, sc.g, sc.flags, sc.ctrl, Y, f, DIM)
     coupled_forces(t, Y, sc, f)
     if LISTED:
         for k in range(nc):
-            contact_force(pp, Y, Yc, sc.planes, h, f, int(lst[k]), DIM)
+            contact_force(particles, Y, Yc, planes, h, f, int(lst[k]), DIM)
     elif PLANES:
         for i in range(Y.shape[0]):
-            contact_force(pp, Y, Yc, sc.planes, h, f, i, DIM)
-            gather_particle(pp, Y, f, D, i, DIM)
+            contact_force(particles, Y, Yc, planes, h, f, i, DIM)
+            gather_particle(particles, Y, f, D, i, DIM)
         return
     for i in range(Y.shape[0]):
-        gather_particle(pp, Y, f, D, i, DIM)
+        gather_particle(particles, Y, f, D, i, DIM)
 
 
 @kernel
@@ -113,9 +114,10 @@ def deriv_all(t, Y, D, *scene):
 
 @kernel
 def gather(pp, Y, f, D):
-    """D = [v, f/m] at ``Y`` with the force ``f``."""
+    """D = [v, f/m] at ``Y`` with the force ``f`` (``pp`` packed)."""
+    particles = particles_of(pp)
     for i in range(Y.shape[0]):
-        gather_particle(pp, Y, f, D, i, DIM)
+        gather_particle(particles, Y, f, D, i, DIM)
 
 
 @inline_kernel
@@ -143,5 +145,6 @@ def contacts_of(S, sc, lst):
     """The step's contact count at its start state ``S``, the particles listed in ``lst``, or
     -1 for a method that tests the contacts in its single pass or a scene without planes."""
     if LISTED:
-        return np.int64(list_contacts(sc.pp, S, sc.planes, lst, 0, S.shape[0], 0, DIM))
+        return np.int64(list_contacts(particles_of(sc.pp), S, planes_of(sc.planes), lst, 0,
+                                      S.shape[0], 0, DIM))
     return np.int64(-1)  # typed, not a literal: ``deriv`` compiles for one type of ``nc``

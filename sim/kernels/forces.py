@@ -1,41 +1,28 @@
 """Force kernels: each adds one force law into the accumulator ``f`` of shape ``(n, d)``.
 
 The state ``Y`` has shape ``(n, 2, d)``: ``Y[i, 0]`` is x_i (m), ``Y[i, 1]`` is v_i (m/s).
-Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]``.
+Pinned particles (inverse mass 0) receive no force; their derivative is ``[v, 0]``. The laws
+read the scene through its named views (:mod:`sim.kernels.record`): ``particles``
+(``Particles``), ``springs`` (``Springs``), ``vortices`` (``Vortices``).
 """
 
 import math
 
 from .jit import inline_kernel, kernel
-from .layout import (
-    F_CONTROL,
-    F_DRAG,
-    F_GRAVITY,
-    F_MAGNETIC,
-    PP_DRAG,
-    PP_M,
-    PP_MINV,
-    PP_QB,
-    SP_KD,
-    SP_KS,
-    SP_REST,
-    VX_AXIS,
-    VX_C,
-    VX_CORE,
-    VX_MAG,
-    VX_PULL,
-    VX_TIGHT,
-)
+from .layout import F_CONTROL, F_DRAG, F_GRAVITY, F_MAGNETIC
+from .record import vortices_of
 
 
 @inline_kernel
-def particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
+def particle_forces_by_row(particles, g, flags, ctrl, Y, f, d):
     """Set ``f`` to the forces on each particle alone: the sum of ``particle_force``, bitwise
     (the same terms in the same order), but one loop per force the scene has, which runs
-    faster than asking each particle which forces exist. Given the rows of ``pp`` its loops
-    read, contiguous ``(n,)``: mass, inverse mass and drag (``pp`` itself only for the
-    magnetic rows); a block of a large scene passes slices of them, read as vectors."""
+    faster than asking each particle which forces exist; its loops read the contiguous
+    ``(n,)`` rows of ``particles`` (a block of a large scene passes a block's views)."""
     n = f.shape[0]
+    m = particles.mass
+    minv = particles.inv_mass
+    drag = particles.drag
     if flags[F_GRAVITY] != 0:
         for i in range(n):
             mi = m[i] if minv[i] > 0.0 else 0.0  # see _gravity_mass
@@ -56,7 +43,7 @@ def particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
                 f[i, a] += ctrl[i, a]
     if flags[F_MAGNETIC] != 0:
         for i in range(n):
-            _add_magnetic(pp, Y, f, i, d)
+            _add_magnetic(particles, Y, f, i, d)
 
 
 @inline_kernel
@@ -74,13 +61,13 @@ def fixed_force(nc, field, flags, sp_ij, vort):
 
 
 @inline_kernel
-def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
+def particle_force(particles, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
     """Set ``f[i]`` to the forces on particle i alone: gravity m g (free particles only), drag
     -k v, the control force u and the Lorentz force q v x B (``_add_magnetic``). The flags say
     which forces the scene has: an absent force costs nothing. ``d`` is a constant (2 or 3)
     once inlined, so the component loop unrolls."""
-    m = _gravity_mass(pp, i)
-    k = pp[PP_DRAG, i]
+    m = _gravity_mass(particles, i)
+    k = particles.drag[i]
     for a in range(d):
         fa = 0.0
         if grav:
@@ -91,27 +78,28 @@ def particle_force(pp, g, grav, drag, control, magnetic, ctrl, Y, f, i, d):
             fa += ctrl[i, a]
         f[i, a] = fa
     if magnetic:
-        _add_magnetic(pp, Y, f, i, d)
+        _add_magnetic(particles, Y, f, i, d)
 
 
 @inline_kernel
-def _gravity_mass(pp, i):
+def _gravity_mass(particles, i):
     """The mass gravity pulls on: 0 for a pinned particle (whose mass is inf)."""
-    return pp[PP_M, i] if pp[PP_MINV, i] > 0.0 else 0.0
+    return particles.mass[i] if particles.inv_mass[i] > 0.0 else 0.0
 
 
 @inline_kernel
-def _add_magnetic(pp, Y, f, i, d):
-    """Add the Lorentz force q v x B on particle i (``pp`` holds q B; in 2-D B is the
-    out-of-plane scalar)."""
+def _add_magnetic(particles, Y, f, i, d):
+    """Add the Lorentz force q v x B on particle i (``particles.qb`` holds q B; in 2-D B is
+    the out-of-plane scalar)."""
+    qb = particles.qb
     if d == 2:
-        qbz = pp[PP_QB + 2, i]
+        qbz = qb[2, i]
         f[i, 0] += qbz * Y[i, 1, 1]
         f[i, 1] -= qbz * Y[i, 1, 0]
     else:
-        bx = pp[PP_QB, i]
-        by = pp[PP_QB + 1, i]
-        bz = pp[PP_QB + 2, i]
+        bx = qb[0, i]
+        by = qb[1, i]
+        bz = qb[2, i]
         vx = Y[i, 1, 0]
         vy = Y[i, 1, 1]
         vz = Y[i, 1, 2]
@@ -130,23 +118,24 @@ CALL_MIN = 64
 
 
 @inline_kernel
-def add_spring_span(Y, sp_ij, sp_par, lo, hi, f, fxv, d):
+def add_spring_span(Y, springs, lo, hi, f, fxv, d):
     """Springs ``lo`` to ``hi - 1`` in order: ``add_spring_range``, or for a few springs the
     same one by one, inline (bitwise the same)."""
     if hi - lo < CALL_MIN:
+        ends = springs.ends
         for s in range(lo, hi):
-            add_spring(Y, sp_ij[s, 0], sp_ij[s, 1], sp_par, s, f, d)
+            add_spring(Y, ends[s, 0], ends[s, 1], springs, s, f, d)
     else:
-        add_spring_range(Y, sp_ij, sp_par, lo, hi, f, fxv[1:].reshape(fxv[1:].size), d)
+        add_spring_range(Y, springs, lo, hi, f, fxv[1:].reshape(fxv[1:].size), d)
 
 
 @kernel
-def add_spring_range(Y, sp_ij, sp_par, lo, hi, f, g, d):
+def add_spring_range(Y, springs, lo, hi, f, g, d):
     """Springs ``lo`` to ``hi - 1`` in order (``d`` a literal 2 or 3): each run of at least
     ``RUN_MIN`` springs (i + k, j + k), such as a chain's, goes to ``add_spring_run``, any
     other spring to ``add_spring``. Not inlined: its loops are slow to compile, and a call per
     derivative costs nothing next to them."""
-    ij = sp_ij[lo:hi]
+    ij = springs.ends[lo:hi]
     m = ij.shape[0]
     s = 0
     while s < m:
@@ -158,16 +147,16 @@ def add_spring_range(Y, sp_ij, sp_par, lo, hi, f, g, d):
         if e - s >= RUN_MIN:
             for k in range(0, e - s, RUN_CHUNK):
                 c = min(RUN_CHUNK, e - s - k)
-                add_spring_run(Y, sp_par, lo + s + k, c, f, g[:c * d].reshape((d, c)), i + k,
+                add_spring_run(Y, springs, lo + s + k, c, f, g[:c * d].reshape((d, c)), i + k,
                                j + k, d)
         else:
             for r in range(s, e):
-                add_spring(Y, ij[r, 0], ij[r, 1], sp_par, lo + r, f, d)
+                add_spring(Y, ij[r, 0], ij[r, 1], springs, lo + r, f, d)
         s = e
 
 
 @inline_kernel
-def add_spring(Y, i, j, sp_par, s, f, d):
+def add_spring(Y, i, j, springs, s, f, d):
     """Spring s, from particle i to particle j: a damped spring (Witkin & Baraff). With
     dx = x_i - x_j, dv = v_i - v_j, L = |dx|,
 
@@ -186,7 +175,7 @@ def add_spring(Y, i, j, sp_par, s, f, d):
     vdot = 0.0
     for a in range(d):
         vdot += (Y[i, 1, a] - Y[j, 1, a]) * (Y[i, 0, a] - Y[j, 0, a])
-    mag = sp_par[SP_KS, s] * (ll - sp_par[SP_REST, s]) + sp_par[SP_KD, s] * vdot * inv
+    mag = springs.stiffness[s] * (ll - springs.rest[s]) + springs.damping[s] * vdot * inv
     for a in range(d):
         fa = -mag * (Y[i, 0, a] - Y[j, 0, a]) * inv
         f[i, a] += fa
@@ -194,7 +183,7 @@ def add_spring(Y, i, j, sp_par, s, f, d):
 
 
 @inline_kernel
-def add_spring_run(Y, sp_par, s, n, f, G, i, j, d):
+def add_spring_run(Y, springs, s, n, f, G, i, j, d):
     """Springs s + k, k < n, from particle i + k to j + k: bitwise ``add_spring`` one after
     the other. The forces are computed first, into the rows of ``G`` ``(d, n)``, in a loop
     over contiguous slices that vectorises (several square roots and divisions per
@@ -203,9 +192,9 @@ def add_spring_run(Y, sp_par, s, n, f, G, i, j, d):
     the same: ``f`` starts from +0.0 and never holds -0.0."""
     xi = Y[i:i + n]
     xj = Y[j:j + n]
-    ks = sp_par[SP_KS, s:s + n]
-    kd = sp_par[SP_KD, s:s + n]
-    rest = sp_par[SP_REST, s:s + n]
+    ks = springs.stiffness[s:s + n]
+    kd = springs.damping[s:s + n]
+    rest = springs.rest[s:s + n]
     for k in range(n):
         ll = 0.0
         for a in range(d):
@@ -251,18 +240,19 @@ def _seg_add_add(F, g0, c0, g1, c1, a):
 
 @kernel
 def add_vortices_2d(Y, vort, f):
-    """``add_vortex_fields`` for a 2-D scene (a kernel shared by every 2-D composition)."""
-    add_vortex_fields(Y, vort, f, 2)
+    """``add_vortex_fields`` for a 2-D scene (a kernel shared by every 2-D composition), from
+    the packed ``vort``."""
+    add_vortex_fields(Y, vortices_of(vort), f, 2)
 
 
 @kernel
 def add_vortices_3d(Y, vort, f):
     """``add_vortex_fields`` for a 3-D scene."""
-    add_vortex_fields(Y, vort, f, 3)
+    add_vortex_fields(Y, vortices_of(vort), f, 3)
 
 
 @inline_kernel
-def add_vortex_fields(Y, vort, f, d):
+def add_vortex_fields(Y, vortices, f, d):
     """Vortex and tornado fields (the seed's approximation, softened on the axis), ``d`` a
     constant once inlined.
 
@@ -272,18 +262,19 @@ def add_vortex_fields(Y, vort, f, d):
     the pull is finite. In 2-D the axis is out of the plane and the pull does not apply.
     """
     n = f.shape[0]
-    for k in range(vort.shape[0]):
-        mag = vort[k, VX_MAG]
-        tight = vort[k, VX_TIGHT]
-        pull = vort[k, VX_PULL]
-        core = vort[k, VX_CORE]
+    centre = vortices.centre
+    for k in range(centre.shape[0]):
+        mag = vortices.magnitude[k]
+        tight = vortices.tightness[k]
+        pull = vortices.pull[k]
+        core = vortices.core[k]
         core2 = core * core
-        ax = vort[k, VX_AXIS]
-        ay = vort[k, VX_AXIS + 1]
-        az = vort[k, VX_AXIS + 2]
+        ax = vortices.axis[k, 0]
+        ay = vortices.axis[k, 1]
+        az = vortices.axis[k, 2]
         for i in range(n):
-            rx = Y[i, 0, 0] - vort[k, VX_C]
-            ry = Y[i, 0, 1] - vort[k, VX_C + 1]
+            rx = Y[i, 0, 0] - centre[k, 0]
+            ry = Y[i, 0, 1] - centre[k, 1]
             if d == 2:
                 if rx == 0.0 and ry == 0.0:
                     continue  # on the axis: no swirl (and no 0 * inf)
@@ -292,7 +283,7 @@ def add_vortex_fields(Y, vort, f, d):
                 f[i, 0] -= s * ry
                 f[i, 1] += s * rx
             else:
-                rz = Y[i, 0, 2] - vort[k, VX_C + 2]
+                rz = Y[i, 0, 2] - centre[k, 2]
                 along = rx * ax + ry * ay + rz * az
                 rx -= along * ax
                 ry -= along * ay

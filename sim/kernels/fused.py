@@ -42,22 +42,21 @@ from .layout import (
     M_RK4,
     M_SYMPLECTIC_EULER,
     M_VERLET,
-    PP_DRAG,
-    PP_M,
-    PP_MINV,
 )
+from .record import particles_block
 
 
 @inline_kernel
-def block_views(sched, b, col, S, T, N, f, pp, ctrl):
+def block_views(sched, b, col, S, T, N, f, particles, ctrl):
     """The particles that row ``b`` of ``sched`` adds in column ``col``, of the arrays a stage
     pass reads and writes, as views."""
     lo, hi = span(sched, b, col)
-    return S[lo:hi], T[lo:hi], N[lo:hi], f[lo:hi], pp[:, lo:hi], ctrl[lo:hi]
+    return (S[lo:hi], T[lo:hi], N[lo:hi], f[lo:hi], particles_block(particles, lo, hi),
+            ctrl[lo:hi])
 
 
 @kernel
-def rk4_block(k, c, refresh, sched, b, X, S, out, A, K, f, pp, g, flags, ctrl, d):
+def rk4_block(k, c, refresh, sched, b, X, S, out, A, K, f, particles, g, flags, ctrl, d):
     """RK4 stage k on the particles that row ``b`` of ``sched`` adds in column 2 k, in the
     flat kernels' loops (a few arrays each, so they vectorise): K = [X_v, f/m] into the
     scratch ``K``; then A = K (k = 1) or A + 2 K (k = 2, 3) and out = S + c K; or
@@ -66,12 +65,11 @@ def rk4_block(k, c, refresh, sched, b, X, S, out, A, K, f, pp, g, flags, ctrl, d
     after the last stage ``f`` is left as it is. A kernel of its own, called with a typed
     ``k`` (not a literal: numba would compile it once per stage)."""
     lo, hi = span(sched, b, 2 * k)
-    m = pp[PP_M, lo:hi]
-    minv = pp[PP_MINV, lo:hi]
+    block = particles_block(particles, lo, hi)
     Xb = X[lo:hi]
     fb = f[lo:hi]
     Kb = K[:hi - lo]
-    _gather_block(Xb, fb, minv, Kb, d)
+    _gather_block(Xb, fb, block.inv_mass, Kb, d)
     kf = Kb.reshape(Kb.size)
     sf = S[lo:hi].reshape(kf.size)
     of = out[lo:hi].reshape(kf.size)
@@ -90,8 +88,7 @@ def rk4_block(k, c, refresh, sched, b, X, S, out, A, K, f, pp, g, flags, ctrl, d
         for s in range(kf.size):
             of[s] = sf[s] + c * (af[s] + kf[s])
     if refresh and k < 4:
-        _own_forces_block(m, minv, pp[PP_DRAG, lo:hi], pp[:, lo:hi], g, flags, ctrl[lo:hi],
-                          out[lo:hi], fb, d)
+        _own_forces_block(block, g, flags, ctrl[lo:hi], out[lo:hi], fb, d)
 
 
 # called by every RK4 stage: kernels of their own, compiled once rather than once per stage
@@ -106,18 +103,18 @@ def _gather_block(X, f, minv, K, d):
 
 
 @kernel
-def _own_forces_block(m, minv, drag, pp, g, flags, ctrl, Y, f, d):
+def _own_forces_block(particles, g, flags, ctrl, Y, f, d):
     """``particle_forces_by_row`` for a block."""
-    particle_forces_by_row(m, minv, drag, pp, g, flags, ctrl, Y, f, d)
+    particle_forces_by_row(particles, g, flags, ctrl, Y, f, d)
 
 
 @inline_kernel
-def collide_bounded(pp, N, S, planes, f, h, max_abs, d):
+def collide_bounded(particles, N, S, planes, f, h, max_abs, d):
     """The end of a step for a block: the collisions of its particles (start state ``S``),
     then whether every entry of ``N`` is finite and within ``max_abs``."""
-    if planes.shape[0] > 0:
+    if planes.eps.shape[0] > 0:
         for i in range(N.shape[0]):
-            collide_particle(pp, N, S, planes, f, h, i, d)
+            collide_particle(particles, N, S, planes, f, h, i, d)
     return bounded(N.reshape(N.size), max_abs)
 
 
@@ -138,17 +135,17 @@ def span(sched, b, col):
 
 
 @kernel
-def block_coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv, lst, c,
-                  nc, d):
+def block_coupled(b, k, sched, t, T, S, field, particles, springs, vortices, planes, h, f, fxv,
+                  lst, c, nc, d):
     """Stage k's forces at state ``T`` (time ``t``) in block ``b``, after the particles' own:
     the springs of the block, the vortices and the user field (which only one-row schedules
     have), then the contact forces of the listed particles the stage's pass now reaches, from
     place ``c`` of the list; returns the place reached. A kernel of its own, compiled once per
     dimension ``d``: the callers pass ``k``, ``c`` and ``nc`` typed, not as literals."""
     lo, hi = span(sched, b, 2 * k - 1)
-    add_spring_span(T, sp_ij, sp_par, lo, hi, f, fxv, d)
-    if vort.shape[0] > 0:
-        add_vortex_fields(T, vort, f, d)
+    add_spring_span(T, springs, lo, hi, f, fxv, d)
+    if vortices.core.shape[0] > 0:
+        add_vortex_fields(T, vortices, f, d)
     if field != 0:
         copy_xv(T, fxv)
         call_field(field, t, fxv[1], fxv[2], f)
@@ -157,7 +154,7 @@ def block_coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, 
     while end < nc and lst[end] < reach:
         end += 1
     for q in range(c, end):
-        contact_force(pp, T, S, planes, h, f, int(lst[q]), d)
+        contact_force(particles, T, S, planes, h, f, int(lst[q]), d)
     return end
 
 
@@ -168,76 +165,76 @@ def block_coupled(b, k, sched, t, T, S, field, pp, sp_ij, sp_par, vort, planes, 
 # pass. ``out`` may be ``T`` itself: each particle's k is read before its out is written.
 
 @kernel
-def stage_axpy(c, refresh, test, T, S, out, f, pp, g, flags, ctrl, planes, h, max_abs, d):
+def stage_axpy(c, refresh, test, T, S, out, f, particles, g, flags, ctrl, planes, h, max_abs, d):
     """out = S + c k (Euler; the midpoint stages); the last pass if not ``refresh``."""
     grav, drag, control, magnetic = particle_flags(flags)
-    contacts = test and planes.shape[0] > 0
+    contacts = test and planes.eps.shape[0] > 0
     for i in range(S.shape[0]):
         if contacts:
-            contact_force(pp, T, S, planes, h, f, i, d)
-        minv = pp[PP_MINV, i]
+            contact_force(particles, T, S, planes, h, f, i, d)
+        minv = particles.inv_mass[i]
         for a in range(d):
             kx = T[i, 1, a]
             out[i, 0, a] = S[i, 0, a] + c * kx
             out[i, 1, a] = S[i, 1, a] + c * (f[i, a] * minv)
         if refresh:
-            particle_force(pp, g, grav, drag, control, magnetic, ctrl, out, f, i, d)
-        elif not _finish(pp, out, S, planes, f, h, max_abs, i, d):
+            particle_force(particles, g, grav, drag, control, magnetic, ctrl, out, f, i, d)
+        elif not _finish(particles, out, S, planes, f, h, max_abs, i, d):
             return False
     return True
 
 
 @kernel
-def stage_kick_drift(c, S, out, f, pp, planes, h, max_abs, d):
+def stage_kick_drift(c, S, out, f, particles, planes, h, max_abs, d):
     """v' = v + c a; x' = x + c v' (symplectic Euler, T = S); tests the contacts; last pass."""
-    contacts = planes.shape[0] > 0
+    contacts = planes.eps.shape[0] > 0
     for i in range(S.shape[0]):
         if contacts:
-            contact_force(pp, S, S, planes, h, f, i, d)
-        minv = pp[PP_MINV, i]
+            contact_force(particles, S, S, planes, h, f, i, d)
+        minv = particles.inv_mass[i]
         for a in range(d):
             v = S[i, 1, a] + c * (f[i, a] * minv)
             out[i, 1, a] = v
             out[i, 0, a] = S[i, 0, a] + c * v
-        if not _finish(pp, out, S, planes, f, h, max_abs, i, d):
+        if not _finish(particles, out, S, planes, f, h, max_abs, i, d):
             return False
     return True
 
 
 @kernel
-def stage_verlet_predict(h, S, out, A, f, pp, g, flags, ctrl, d):
+def stage_verlet_predict(h, S, out, A, f, particles, g, flags, ctrl, d):
     """A_v = a0; out = [x + h v + h^2/2 a0, v + h a0]; refresh."""
     grav, drag, control, magnetic = particle_flags(flags)
     hh = 0.5 * h * h
     for i in range(S.shape[0]):
-        minv = pp[PP_MINV, i]
+        minv = particles.inv_mass[i]
         for a in range(d):
             kv = f[i, a] * minv
             A[i, 1, a] = kv
             out[i, 0, a] = S[i, 0, a] + h * S[i, 1, a] + hh * kv
             out[i, 1, a] = S[i, 1, a] + h * kv
-        particle_force(pp, g, grav, drag, control, magnetic, ctrl, out, f, i, d)
+        particle_force(particles, g, grav, drag, control, magnetic, ctrl, out, f, i, d)
 
 
 @kernel
-def stage_verlet_correct(h, T, S, out, A, f, pp, planes, max_abs, d):
+def stage_verlet_correct(h, T, S, out, A, f, particles, planes, max_abs, d):
     """out = [T_x, v + h/2 (a0 + a1)]; last pass."""
     for i in range(S.shape[0]):
-        minv = pp[PP_MINV, i]
+        minv = particles.inv_mass[i]
         for a in range(d):
             out[i, 0, a] = T[i, 0, a]
             out[i, 1, a] = S[i, 1, a] + 0.5 * h * (A[i, 1, a] + f[i, a] * minv)
-        if not _finish(pp, out, S, planes, f, h, max_abs, i, d):
+        if not _finish(particles, out, S, planes, f, h, max_abs, i, d):
             return False
     return True
 
 
 @inline_kernel
-def _finish(pp, out, S, planes, f, h, max_abs, i, d):
+def _finish(particles, out, S, planes, f, h, max_abs, i, d):
     """The end of a step for particle i of the last pass: its collisions (start state ``S``,
     force ``f`` complete), then whether it is finite and within ``max_abs``."""
-    if planes.shape[0] > 0:
-        collide_particle(pp, out, S, planes, f, h, i, d)
+    if planes.eps.shape[0] > 0:
+        collide_particle(particles, out, S, planes, f, h, i, d)
     for c in range(2):
         for a in range(d):
             if not abs(out[i, c, a]) <= max_abs:  # also catches NaN

@@ -11,60 +11,61 @@ Jacobians used: damped springs (dF/dx and dF/dv) and viscous drag (dF/dv = -k I)
 dF/dx is -ks [u u^T + max(0, 1 - r/L) (I - u u^T)], the transverse term clamped at 0 when the
 spring is compressed and the damping term's position derivative dropped, so the system matrix
 stays symmetric positive definite; at L = 0 the block is 0. Gravity, control, magnetic, vortex,
-user fields and contact forces enter explicitly through f0.
+user fields and contact forces enter explicitly through f0. ``particles`` and ``springs`` are the
+scene's named views (``Particles``, ``Springs`` of :mod:`sim.kernels.record`).
 """
 
 import math
 
 from .jit import kernel
-from .layout import PP_DRAG, PP_M, PP_MINV, SP_KD, SP_KS, SP_REST, W_K1, W_K2, W_K3, W_K4, W_TMP
+from .layout import W_K1, W_K2, W_K3, W_K4, W_TMP
 
 CG_RTOL = 1e-10  # relative residual at which CG stops
 CG_MIN_ITER = 50
 
 
 @kernel
-def _spring_blocks(Y, s, sp_ij, sp_par, d, out_u):
+def _spring_blocks(Y, s, springs, d, out_u):
     """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping."""
-    i = sp_ij[s, 0]
-    j = sp_ij[s, 1]
+    i = springs.ends[s, 0]
+    j = springs.ends[s, 1]
     ll = 0.0
     for a in range(d):
         dxa = Y[i, 0, a] - Y[j, 0, a]
         out_u[a] = dxa
         ll += dxa * dxa
     ll = math.sqrt(ll)
-    ks = sp_par[SP_KS, s]
-    kd = sp_par[SP_KD, s]
+    ks = springs.stiffness[s]
+    kd = springs.damping[s]
     if ll == 0.0:
         for a in range(d):
             out_u[a] = 0.0
         return 0.0, 0.0, 0.0
     for a in range(d):
         out_u[a] /= ll
-    trans = max(0.0, 1.0 - sp_par[SP_REST, s] / ll)
+    trans = max(0.0, 1.0 - springs.rest[s] / ll)
     return ks, ks * trans, kd
 
 
 @kernel
-def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
+def _apply(Y, h, particles, springs, P, out, u):
     """out = A P with A = M - h dF/dv - h^2 dF/dx, rows of pinned particles zeroed."""
     n, d = P.shape
     for i in range(n):
-        if pp[PP_MINV, i] == 0.0:
+        if particles.inv_mass[i] == 0.0:
             for a in range(d):
                 out[i, a] = 0.0
         else:
-            c = pp[PP_M, i] + h * pp[PP_DRAG, i]
+            c = particles.mass[i] + h * particles.drag[i]
             for a in range(d):
                 out[i, a] = c * P[i, a]
     h2 = h * h
-    for s in range(sp_ij.shape[0]):
-        kax, ktr, kd = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+    for s in range(springs.ends.shape[0]):
+        kax, ktr, kd = _spring_blocks(Y, s, springs, d, u)
         if kax == 0.0 and kd == 0.0:
             continue
-        i = sp_ij[s, 0]
-        j = sp_ij[s, 1]
+        i = springs.ends[s, 0]
+        j = springs.ends[s, 1]
         # -(h kd + h^2 kax) u u^T - h^2 ktr (I - u u^T), applied to P_i - P_j
         udp = 0.0
         for a in range(d):
@@ -73,22 +74,22 @@ def _apply(Y, h, pp, sp_ij, sp_par, P, out, u):
         for a in range(d):
             dpa = P[i, a] - P[j, a]
             val = ca * udp * u[a] + h2 * ktr * (dpa - udp * u[a])
-            if pp[PP_MINV, i] != 0.0:
+            if particles.inv_mass[i] != 0.0:
                 out[i, a] += val
-            if pp[PP_MINV, j] != 0.0:
+            if particles.inv_mass[j] != 0.0:
                 out[j, a] -= val
 
 
 @kernel
-def _stiffness_times(Y, sp_ij, sp_par, V, out, u):
+def _stiffness_times(Y, springs, V, out, u):
     """out += dF/dx V (springs only)."""
     d = V.shape[1]
-    for s in range(sp_ij.shape[0]):
-        kax, ktr, _ = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+    for s in range(springs.ends.shape[0]):
+        kax, ktr, _ = _spring_blocks(Y, s, springs, d, u)
         if kax == 0.0:
             continue
-        i = sp_ij[s, 0]
-        j = sp_ij[s, 1]
+        i = springs.ends[s, 0]
+        j = springs.ends[s, 1]
         udv = 0.0
         for a in range(d):
             udv += u[a] * (V[i, a] - V[j, a])
@@ -100,20 +101,20 @@ def _stiffness_times(Y, sp_ij, sp_par, V, out, u):
 
 
 @kernel
-def _diagonal(Y, h, pp, sp_ij, sp_par, diag, u):
+def _diagonal(Y, h, particles, springs, diag, u):
     """Jacobi preconditioner: the diagonal of A (1 on pinned rows)."""
     n, d = diag.shape
     for i in range(n):
-        c = pp[PP_M, i] + h * pp[PP_DRAG, i] if pp[PP_MINV, i] != 0.0 else 1.0
+        c = particles.mass[i] + h * particles.drag[i] if particles.inv_mass[i] != 0.0 else 1.0
         for a in range(d):
             diag[i, a] = c
     h2 = h * h
-    for s in range(sp_ij.shape[0]):
-        kax, ktr, kd = _spring_blocks(Y, s, sp_ij, sp_par, d, u)
+    for s in range(springs.ends.shape[0]):
+        kax, ktr, kd = _spring_blocks(Y, s, springs, d, u)
         for a in range(d):
             val = (h * kd + h2 * kax) * u[a] * u[a] + h2 * ktr * (1.0 - u[a] * u[a])
-            for e in (sp_ij[s, 0], sp_ij[s, 1]):
-                if pp[PP_MINV, e] != 0.0:
+            for e in (springs.ends[s, 0], springs.ends[s, 1]):
+                if particles.inv_mass[e] != 0.0:
                     diag[e, a] += val
 
 
@@ -128,7 +129,7 @@ def _dot(A, B):
 
 
 @kernel
-def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
+def implicit_euler_step(h, Y, particles, springs, work, fxv, u):
     """One backward-Euler step, given the force f0 at ``Y`` already in ``fxv[0]``.
 
     ``u`` is scratch of length d. Returns the number of CG iterations, or -1 if CG broke down.
@@ -148,17 +149,17 @@ def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
             v0[i, a] = Y[i, 1, a]
             b[i, a] = 0.0
     # b = h (f0 + h dF/dx v0), filtered
-    _stiffness_times(Y, sp_ij, sp_par, v0, b, u)
+    _stiffness_times(Y, springs, v0, b, u)
     for i in range(n):
-        free = pp[PP_MINV, i] != 0.0
+        free = particles.inv_mass[i] != 0.0
         for a in range(d):
             b[i, a] = h * (f0[i, a] + h * b[i, a]) if free else 0.0
-    _diagonal(Y, h, pp, sp_ij, sp_par, diag, u)
+    _diagonal(Y, h, particles, springs, diag, u)
     # CG from dv = explicit guess h f0 / m
     for i in range(n):
         for a in range(d):
             dv[i, a] = b[i, a] / diag[i, a]
-    _apply(Y, h, pp, sp_ij, sp_par, dv, ap, u)
+    _apply(Y, h, particles, springs, dv, ap, u)
     for i in range(n):
         for a in range(d):
             r[i, a] = b[i, a] - ap[i, a]
@@ -169,7 +170,7 @@ def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
     maxiter = max(CG_MIN_ITER, 4 * n * d)
     it = 0
     while it < maxiter and math.sqrt(_dot(r, r)) > CG_RTOL * bnorm:
-        _apply(Y, h, pp, sp_ij, sp_par, p, ap, u)
+        _apply(Y, h, particles, springs, p, ap, u)
         pap = _dot(p, ap)
         if not pap > 0.0:
             return -1
@@ -187,7 +188,7 @@ def implicit_euler_step(h, Y, pp, sp_ij, sp_par, work, fxv, u):
                 p[i, a] = z[i, a] + beta * p[i, a]
         it += 1
     for i in range(n):
-        if pp[PP_MINV, i] == 0.0:
+        if particles.inv_mass[i] == 0.0:
             continue
         for a in range(d):
             Y[i, 1, a] += dv[i, a]

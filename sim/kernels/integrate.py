@@ -7,13 +7,12 @@ stages are kernels of their own, compiled once per process and shared by every s
 """
 
 from .jit import inline_kernel, kernel
-from .layout import PP_M, PP_MINV
 
 
 @inline_kernel
-def gather_particle(pp, Y, f, D, i, d):
-    """D[i] = [v_i, f_i / m_i]."""
-    minv = pp[PP_MINV, i]
+def gather_particle(particles, Y, f, D, i, d):
+    """D[i] = [v_i, f_i / m_i] (``particles``: the scene's ``Particles``)."""
+    minv = particles.inv_mass[i]
     for a in range(d):
         D[i, 0, a] = Y[i, 1, a]
         D[i, 1, a] = f[i, a] * minv
@@ -44,7 +43,7 @@ def rk4_combine(out, y0, h, k1, k2, k3, k4):
 
 
 @inline_kernel
-def rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, keep_force, d):
+def rk4_fixed_particle(S, N, f, particles, g, grav, ctrl, control, h, i, keep_force, d):
     """One RK4 step of ``h`` from ``S`` into ``N`` of particle i, whose force is the same at
     every stage (gravity m g and the control force ``ctrl`` only, no contact), its four stages
     at once in registers: the force summed as ``particle_forces_by_row`` sums it (and left in
@@ -53,8 +52,8 @@ def rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, keep_force, d)
     ``(d,)`` m/s^2, ``ctrl`` ``(n, d)`` N; ``grav``, ``control``: the scene's flags."""
     hh = 0.5 * h
     c = h / 6.0
-    minv = pp[PP_MINV, i]
-    mi = pp[PP_M, i] if minv > 0.0 else 0.0  # see particle_forces_by_row
+    minv = particles.inv_mass[i]
+    mi = particles.mass[i] if minv > 0.0 else 0.0  # see particle_forces_by_row
     for a in range(d):
         fa = 0.0 + mi * g[a] if grav else 0.0
         if control:

@@ -116,7 +116,7 @@ from .layout import (
     W_Y0,
     W_YNEW,
 )
-from .record import Scene
+from .record import Scene, particles_block, particles_of, planes_of, springs_of, vortices_of
 
 # isort: split
 # SPEC BEGIN
@@ -221,17 +221,18 @@ def rk4_local(h, S, N, f, pp, g, grav, ctrl, control):
     resting contact takes the stage arrays: a per-particle path for contacts took numba 10 s
     more to compile per scene, and per particle the stages of a force that depends on the
     velocity (drag, magnetic) ran slower than the stage arrays' vectorised loops, so those
-    scenes keep them."""
+    scenes keep them. ``pp`` packed."""
+    particles = particles_of(pp)
     for i in range(S.shape[0]):
-        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, True, DIM)
+        rk4_fixed_particle(S, N, f, particles, g, grav, ctrl, control, h, i, True, DIM)
 
 
 @inline_kernel
-def _local_block(S, N, nf, f, pp, g, grav, ctrl, control, h, max_abs):
+def _local_block(S, N, nf, f, particles, g, grav, ctrl, control, h, max_abs):
     """``rk4_fixed_particle`` over the particles of ``S`` (a block's views); whether their new
     state ``N`` (``nf`` seen flat) is bounded (finite, at most ``max_abs``)."""
     for i in range(S.shape[0]):
-        rk4_fixed_particle(S, N, f, pp, g, grav, ctrl, control, h, i, False, DIM)
+        rk4_fixed_particle(S, N, f, particles, g, grav, ctrl, control, h, i, False, DIM)
     return bounded(nf, max_abs)
 
 
@@ -246,7 +247,8 @@ def rk4_local_run(Y, B, dt, nsteps, max_abs, f, pp, g, grav, ctrl, control):
     ``rk4_local``'s arithmetic in one call (a call per step cost a small scene a third of its
     time), alternating between ``Y`` and ``B`` as ``run_steps`` does, in blocks of
     ``LOCAL_BLOCK`` particles; (status, steps done), the final state, or the last finite one,
-    left in ``Y``."""
+    left in ``Y``; ``pp`` packed."""
+    particles = particles_of(pp)
     size = Y.size
     n = Y.shape[0]
     row = 2 * DIM  # state entries per particle
@@ -257,13 +259,14 @@ def rk4_local_run(Y, B, dt, nsteps, max_abs, f, pp, g, grav, ctrl, control):
     for k in range(nsteps):
         S, N, nf = (B, Y, yf) if in_b else (Y, B, bf)
         if n <= LOCAL_BLOCK:  # one block: no views to make (they cost n = 8 a tenth)
-            ok = _local_block(S, N, nf, f, pp, g, grav, ctrl, control, dt, max_abs)
+            ok = _local_block(S, N, nf, f, particles, g, grav, ctrl, control, dt, max_abs)
         else:
             ok = True
             for lo in range(0, n, LOCAL_BLOCK):  # each block's bound checked in the cache
                 hi = min(lo + LOCAL_BLOCK, n)
                 ok &= _local_block(S[lo:hi], N[lo:hi], nf[lo * row:hi * row], f[lo:hi],
-                                   pp[:, lo:hi], g, grav, ctrl[lo:hi], control, dt, max_abs)
+                                   particles_block(particles, lo, hi), g, grav, ctrl[lo:hi],
+                                   control, dt, max_abs)
         if not ok:
             done = k
             break
@@ -345,7 +348,8 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         # solved in place in N; the derivative leaves f0 in fxv[0], its output is scratch
         copy_flat(nf, sf)
         deriv(t, N, S, work[W_K4], h, lst, nc, sc)
-        if implicit_euler_step(h, N, sc.pp, sc.sp_ij, sc.sp_par, work, sc.fxv, sc.fxv[1, 0]) < 0:
+        if implicit_euler_step(h, N, particles_of(sc.pp), springs_of(sc.sp_ij, sc.sp_par), work,
+                               sc.fxv, sc.fxv[1, 0]) < 0:
             return -1
     return 0
 
@@ -600,14 +604,13 @@ def step_streamed(t, h, S, N, sc, max_abs, sched):
     and checks each particle against ``max_abs``. Returns whether the new state is finite and
     bounded; bitwise the flat ``step``'s result."""
     field = sc.field
-    pp = sc.pp
+    particles = particles_of(sc.pp)
     g = sc.g
     flags = sc.flags
     ctrl = sc.ctrl
-    sp_ij = sc.sp_ij
-    sp_par = sc.sp_par
-    vort = sc.vort
-    planes = sc.planes
+    springs = springs_of(sc.sp_ij, sc.sp_par)
+    vortices = vortices_of(sc.vort)
+    planes = planes_of(sc.planes)
     work = sc.work
     fxv = sc.fxv
     f = fxv[0]
@@ -619,56 +622,59 @@ def step_streamed(t, h, S, N, sc, max_abs, sched):
     k1, k2, k3, k4 = np.int64(1), np.int64(2), np.int64(3), np.int64(4)
     nc = np.int64(0)  # the contact list so far, then each stage's place in it
     c1 = c2 = c3 = c4 = np.int64(0)
-    steady = fixed_force(0, field, flags, sp_ij, vort)
+    steady = fixed_force(0, field, flags, sc.sp_ij, sc.vort)
     for b in range(sched.shape[0]):
         lo, hi = span(sched, b, 0)
-        Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 0, S, T, N, f, pp, ctrl)
+        Sb, Tb, Nb, fb, pb, cb = block_views(sched, b, 0, S, T, N, f, particles, ctrl)
         for i in range(Sb.shape[0]):
-            particle_force(ppb, g, grav, drag, control, magnetic, cb, Sb, fb, i, DIM)
+            particle_force(pb, g, grav, drag, control, magnetic, cb, Sb, fb, i, DIM)
         before = nc
         if LISTS_CONTACTS:
-            nc = list_contacts(pp, S, planes, lst, lo, hi, nc, DIM)
+            nc = list_contacts(particles, S, planes, lst, lo, hi, nc, DIM)
         refresh = not (steady and nc == before)  # no contact in the block: its force is fixed
-        c1 = block_coupled(b, k1, sched, t, S, S, field, pp, sp_ij, sp_par, vort, planes, h, f, fxv,
-                           lst, c1, nc, DIM)
-        Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 2, S, T, N, f, pp, ctrl)
+        c1 = block_coupled(b, k1, sched, t, S, S, field, particles, springs, vortices, planes, h, f,
+                           fxv, lst, c1, nc, DIM)
+        Sb, Tb, Nb, fb, pb, cb = block_views(sched, b, 2, S, T, N, f, particles, ctrl)
         if METHOD == M_EULER:
-            if not stage_axpy(h, False, True, Sb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+            if not stage_axpy(h, False, True, Sb, Sb, Nb, fb, pb, g, flags, cb, planes, h,
                                max_abs, DIM):
                 return False
         elif METHOD == M_SYMPLECTIC_EULER:
-            if not stage_kick_drift(h, Sb, Nb, fb, ppb, planes, h, max_abs, DIM):
+            if not stage_kick_drift(h, Sb, Nb, fb, pb, planes, h, max_abs, DIM):
                 return False
         elif METHOD == M_MIDPOINT:
-            stage_axpy(0.5 * h, True, False, Sb, Sb, Tb, fb, ppb, g, flags, cb, planes, h,
+            stage_axpy(0.5 * h, True, False, Sb, Sb, Tb, fb, pb, g, flags, cb, planes, h,
                         max_abs, DIM)
-            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, particles, springs, vortices,
                                planes, h, f, fxv, lst, c2, nc, DIM)
-            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 4, S, T, N, f, pp, ctrl)
-            if not stage_axpy(h, False, False, Tb, Sb, Nb, fb, ppb, g, flags, cb, planes, h,
+            Sb, Tb, Nb, fb, pb, cb = block_views(sched, b, 4, S, T, N, f, particles, ctrl)
+            if not stage_axpy(h, False, False, Tb, Sb, Nb, fb, pb, g, flags, cb, planes, h,
                                max_abs, DIM):
                 return False
         elif METHOD == M_RK4:
-            rk4_block(k1, 0.5 * h, refresh, sched, b, S, S, T, N, K, f, pp, g, flags, ctrl, DIM)
-            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+            rk4_block(k1, 0.5 * h, refresh, sched, b, S, S, T, N, K, f, particles, g, flags, ctrl,
+                      DIM)
+            c2 = block_coupled(b, k2, sched, t + 0.5 * h, T, S, field, particles, springs, vortices,
                                planes, h, f, fxv, lst, c2, nc, DIM)
-            rk4_block(k2, 0.5 * h, refresh, sched, b, T, S, T, N, K, f, pp, g, flags, ctrl, DIM)
-            c3 = block_coupled(b, k3, sched, t + 0.5 * h, T, S, field, pp, sp_ij, sp_par, vort,
+            rk4_block(k2, 0.5 * h, refresh, sched, b, T, S, T, N, K, f, particles, g, flags, ctrl,
+                      DIM)
+            c3 = block_coupled(b, k3, sched, t + 0.5 * h, T, S, field, particles, springs, vortices,
                                planes, h, f, fxv, lst, c3, nc, DIM)
-            rk4_block(k3, h, refresh, sched, b, T, S, T, N, K, f, pp, g, flags, ctrl, DIM)
-            c4 = block_coupled(b, k4, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes,
-                               h, f, fxv, lst, c4, nc, DIM)
-            rk4_block(k4, h / 6.0, refresh, sched, b, T, S, N, N, K, f, pp, g, flags, ctrl, DIM)
-            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 8, S, T, N, f, pp, ctrl)
-            if not collide_bounded(ppb, Nb, Sb, planes, fb, h, max_abs, DIM):
+            rk4_block(k3, h, refresh, sched, b, T, S, T, N, K, f, particles, g, flags, ctrl, DIM)
+            c4 = block_coupled(b, k4, sched, t + h, T, S, field, particles, springs, vortices,
+                               planes, h, f, fxv, lst, c4, nc, DIM)
+            rk4_block(k4, h / 6.0, refresh, sched, b, T, S, N, N, K, f, particles, g, flags, ctrl,
+                      DIM)
+            Sb, Tb, Nb, fb, pb, cb = block_views(sched, b, 8, S, T, N, f, particles, ctrl)
+            if not collide_bounded(pb, Nb, Sb, planes, fb, h, max_abs, DIM):
                 return False
         elif METHOD == M_VERLET:
             # velocity Verlet; forces that depend on v see the predicted velocity v + h a0
-            stage_verlet_predict(h, Sb, Tb, Nb, fb, ppb, g, flags, cb, DIM)
-            c2 = block_coupled(b, k2, sched, t + h, T, S, field, pp, sp_ij, sp_par, vort, planes,
-                               h, f, fxv, lst, c2, nc, DIM)
-            Sb, Tb, Nb, fb, ppb, cb = block_views(sched, b, 4, S, T, N, f, pp, ctrl)
-            if not stage_verlet_correct(h, Tb, Sb, Nb, Nb, fb, ppb, planes, max_abs, DIM):
+            stage_verlet_predict(h, Sb, Tb, Nb, fb, pb, g, flags, cb, DIM)
+            c2 = block_coupled(b, k2, sched, t + h, T, S, field, particles, springs, vortices,
+                               planes, h, f, fxv, lst, c2, nc, DIM)
+            Sb, Tb, Nb, fb, pb, cb = block_views(sched, b, 4, S, T, N, f, particles, ctrl)
+            if not stage_verlet_correct(h, Tb, Sb, Nb, Nb, fb, pb, planes, max_abs, DIM):
                 return False
     return True
 
