@@ -17,16 +17,18 @@ scene's named views (``Particles``, ``Springs`` of :mod:`sim.kernels.record`).
 
 import math
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 from .layout import W_K1, W_K2, W_K3, W_K4, W_TMP
 
 CG_RTOL = 1e-10  # relative residual at which CG stops
 CG_MIN_ITER = 50
 
 
-@kernel
+@inline_kernel
 def _spring_blocks(Y, s, springs, d, out_u):
-    """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping."""
+    """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping.
+    Inlined: it runs for every spring at every CG iteration, where a call cost more than its
+    arithmetic."""
     i = springs.ends[s, 0]
     j = springs.ends[s, 1]
     ll = 0.0
