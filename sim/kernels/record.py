@@ -104,9 +104,10 @@ class Planes(NamedTuple):
     rest_speed: np.ndarray  # (p,) normal speed below which a contact rests (m/s)
 
 
-# Each view is one plain function, called as it is by the Python side (``PackedScene``, the
-# forces' ``pack``) and compiled inline for the kernels (the ``*_of`` names): one definition of
-# which packed row or column holds what.
+# Each view is one plain function, called as it is from Python (the tests) and compiled for the
+# kernels (the ``*_of`` names): one definition of which packed row or column holds what. The
+# Python side that packs the arrays (``PackedScene``, the forces' ``pack``, the setters) still
+# writes through the layout constants.
 
 def particles_view(pp):
     """The named rows of ``pp`` ``(PP_ROWS, n)``."""
