@@ -28,6 +28,7 @@ from .kernels.layout import (
     PP_QB,
     SP_KD,
     SP_KS,
+    SP_PARAMS,
     SP_REST,
     SP_ROWS,
     VX_AXIS,
@@ -115,9 +116,11 @@ class ViscousDrag(Force):
         scene.flags[F_DRAG] = 1
 
 
-#: whether ``ks``, ``kd`` and ``rest`` are all of ``sp_par``'s rows (then a ``DampedSprings``
-#: of scalar parameters keeps them as one block, its packed ``sp_par``)
-_SPRING_BLOCK = (SP_KS, SP_KD, SP_REST) == tuple(range(SP_ROWS))
+#: whether ``ks``, ``kd`` and ``rest`` are all of ``sp_par``'s parameter rows (then a
+#: ``DampedSprings`` of scalar parameters keeps its packed ``sp_par`` as one block: those rows,
+#: then the implicit solve's, zeros until it writes them)
+_SPRING_BLOCK = (SP_KS, SP_KD, SP_REST) == tuple(range(SP_PARAMS))
+_NO_JACOBIANS = (0.0,) * (SP_ROWS - SP_PARAMS)
 
 
 def _links_itself(ij: np.ndarray) -> bool:
@@ -158,7 +161,8 @@ class DampedSprings(Force):
                 and 0.0 <= ks < math.inf and 0.0 <= kd < math.inf and 0.0 <= rest < math.inf):
             # the common case, three scalars: one array, whose rows are the parameters
             par = np.empty((SP_ROWS, ns))
-            par.T[...] = (ks, kd, rest)  # every spring's column (rows SP_KS, SP_KD, SP_REST)
+            # every spring's column: rows SP_KS, SP_KD, SP_REST, then zeros
+            par.T[...] = (ks, kd, rest, *_NO_JACOBIANS)
             self._par = _frozen(par)
             self.ks, self.kd, self.rest = par[SP_KS], par[SP_KD], par[SP_REST]
             return
@@ -223,7 +227,7 @@ class DampedSprings(Force):
         block = getattr(self, "_par", None)  # absent in an object pickled before it existed
         if block is not None:
             par = block.copy()
-        else:
+        else:  # the parameter rows, then the implicit solve's (zeros until it writes them)
             par = np.zeros((SP_ROWS, self.pairs.shape[0]))
             par[SP_KS] = self.ks
             par[SP_KD] = self.kd

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 import sim
-from sim.kernels.record import Scene, particles_view, planes_view, springs_view, vortices_view
+from sim.kernels.record import (
+    Scene,
+    particles_view,
+    planes_view,
+    spring_jacobians_view,
+    springs_view,
+    vortices_view,
+)
 
 
 def _scene() -> sim.ParticleSystem:
@@ -77,3 +84,25 @@ def test_views_are_views() -> None:
     springs_view(scene.sp_ij, scene.sp_par).rest[2] = 3.0
     planes_view(scene.planes).friction[0] = 0.25
     assert 7.0 in scene.pp and 3.0 in scene.sp_par and 0.25 in scene.planes
+
+
+def test_an_implicit_step_leaves_each_springs_jacobian_blocks_at_its_start() -> None:
+    """The rows the implicit solve writes once per step (``SpringJacobians``) hold each spring's
+    blocks at the state the step starts from: a stretched spring has both stiffnesses, a
+    compressed one no transverse stiffness, and coincident ends (direction undefined) nothing."""
+    x = np.array([[0.0, 0.0, 0.0], [3.0, 4.0, 0.0], [3.0, 4.0, 0.0], [3.0, 4.0, 1.0]])
+    ks, kd, h = np.array([10.0, 20.0, 30.0]), np.array([0.5, 0.25, 2.0]), 0.01
+    ps = sim.ParticleSystem(x, m=[1.0, 2.0, 3.0, 4.0])
+    ps.add(sim.DampedSprings([(0, 1), (1, 2), (2, 3)], ks=ks, kd=kd, rest=[2.0, 1.0, 2.0]))
+    ps.step(h, "implicit_euler")
+    jac = spring_jacobians_view(ps.kernel_args[6])
+    np.testing.assert_allclose(jac.u.T, [[-0.6, -0.8, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]],
+                               rtol=1e-15)
+    np.testing.assert_allclose(jac.k_axial, [10.0, 0.0, 30.0], rtol=1e-15)
+    np.testing.assert_allclose(jac.k_transverse, [10.0 * (1 - 2 / 5), 0.0, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(jac.axial, [h * 0.5 + h * h * 10.0, 0.0, h * 2.0 + h * h * 30.0],
+                               rtol=1e-15)
+    np.testing.assert_allclose(jac.transverse, h * h * jac.k_transverse, rtol=1e-15)
+    # the parameters are untouched by the rows after them
+    np.testing.assert_array_equal(springs_view(ps.kernel_args[5], ps.kernel_args[6]).stiffness,
+                                  ks)

@@ -17,40 +17,47 @@ scene's named views (``Particles``, ``Springs`` of :mod:`sim.kernels.record`).
 
 import math
 
-from .jit import inline_kernel, kernel
+from .jit import kernel
 from .layout import W_K1, W_K2, W_K3, W_K4, W_TMP
 
 CG_RTOL = 1e-10  # relative residual at which CG stops
 CG_MIN_ITER = 50
 
 
-@inline_kernel
-def _spring_blocks(Y, s, springs, d, out_u):
-    """Unit direction (into ``out_u``), the axial and transverse stiffness and the damping.
-    Inlined: it runs for every spring at every CG iteration, where a call cost more than its
-    arithmetic."""
-    i = springs.ends[s, 0]
-    j = springs.ends[s, 1]
-    ll = 0.0
-    for a in range(d):
-        dxa = Y[i, 0, a] - Y[j, 0, a]
-        out_u[a] = dxa
-        ll += dxa * dxa
-    ll = math.sqrt(ll)
-    ks = springs.stiffness[s]
-    kd = springs.damping[s]
-    if ll == 0.0:
+@kernel
+def _spring_jacobians(Y, h, springs, jac):
+    """Each spring's Jacobian blocks at the state ``Y`` into ``jac`` (``SpringJacobians``), once
+    per step: the stiffness along and across its unit direction (0 for coincident ends, whose
+    direction is undefined) and the system matrix's blocks for step ``h``."""
+    d = Y.shape[2]
+    h2 = h * h
+    for s in range(springs.ends.shape[0]):
+        i = springs.ends[s, 0]
+        j = springs.ends[s, 1]
+        ll = 0.0
         for a in range(d):
-            out_u[a] = 0.0
-        return 0.0, 0.0, 0.0
-    for a in range(d):
-        out_u[a] /= ll
-    trans = max(0.0, 1.0 - springs.rest[s] / ll)
-    return ks, ks * trans, kd
+            dxa = Y[i, 0, a] - Y[j, 0, a]
+            jac.u[a, s] = dxa
+            ll += dxa * dxa
+        ll = math.sqrt(ll)
+        if ll == 0.0:
+            for a in range(d):
+                jac.u[a, s] = 0.0
+            kax = ktr = kd = 0.0
+        else:
+            for a in range(d):
+                jac.u[a, s] /= ll
+            kax = springs.stiffness[s]
+            ktr = kax * max(0.0, 1.0 - springs.rest[s] / ll)
+            kd = springs.damping[s]
+        jac.k_axial[s] = kax
+        jac.k_transverse[s] = ktr
+        jac.axial[s] = h * kd + h2 * kax
+        jac.transverse[s] = h2 * ktr
 
 
 @kernel
-def _apply(Y, h, particles, springs, P, out, u):
+def _apply(h, particles, springs, jac, P, out):
     """out = A P with A = M - h dF/dv - h^2 dF/dx, rows of pinned particles zeroed."""
     n, d = P.shape
     for i in range(n):
@@ -61,21 +68,21 @@ def _apply(Y, h, particles, springs, P, out, u):
             c = particles.mass[i] + h * particles.drag[i]
             for a in range(d):
                 out[i, a] = c * P[i, a]
-    h2 = h * h
+    u = jac.u
     for s in range(springs.ends.shape[0]):
-        kax, ktr, kd = _spring_blocks(Y, s, springs, d, u)
-        if kax == 0.0 and kd == 0.0:
+        if jac.k_axial[s] == 0.0 and jac.axial[s] == 0.0:  # no stiffness, no damping
             continue
         i = springs.ends[s, 0]
         j = springs.ends[s, 1]
         # -(h kd + h^2 kax) u u^T - h^2 ktr (I - u u^T), applied to P_i - P_j
         udp = 0.0
         for a in range(d):
-            udp += u[a] * (P[i, a] - P[j, a])
-        ca = h * kd + h2 * kax
+            udp += u[a, s] * (P[i, a] - P[j, a])
+        ca = jac.axial[s]
+        cb = jac.transverse[s]
         for a in range(d):
             dpa = P[i, a] - P[j, a]
-            val = ca * udp * u[a] + h2 * ktr * (dpa - udp * u[a])
+            val = ca * udp * u[a, s] + cb * (dpa - udp * u[a, s])
             if particles.inv_mass[i] != 0.0:
                 out[i, a] += val
             if particles.inv_mass[j] != 0.0:
@@ -83,38 +90,40 @@ def _apply(Y, h, particles, springs, P, out, u):
 
 
 @kernel
-def _stiffness_times(Y, springs, V, out, u):
+def _stiffness_times(springs, jac, V, out):
     """out += dF/dx V (springs only)."""
     d = V.shape[1]
+    u = jac.u
     for s in range(springs.ends.shape[0]):
-        kax, ktr, _ = _spring_blocks(Y, s, springs, d, u)
+        kax = jac.k_axial[s]
         if kax == 0.0:
             continue
+        ktr = jac.k_transverse[s]
         i = springs.ends[s, 0]
         j = springs.ends[s, 1]
         udv = 0.0
         for a in range(d):
-            udv += u[a] * (V[i, a] - V[j, a])
+            udv += u[a, s] * (V[i, a] - V[j, a])
         for a in range(d):
             dva = V[i, a] - V[j, a]
-            val = -(kax * udv * u[a] + ktr * (dva - udv * u[a]))
+            val = -(kax * udv * u[a, s] + ktr * (dva - udv * u[a, s]))
             out[i, a] += val
             out[j, a] -= val
 
 
 @kernel
-def _diagonal(Y, h, particles, springs, diag, u):
+def _diagonal(h, particles, springs, jac, diag):
     """Jacobi preconditioner: the diagonal of A (1 on pinned rows)."""
     n, d = diag.shape
     for i in range(n):
         c = particles.mass[i] + h * particles.drag[i] if particles.inv_mass[i] != 0.0 else 1.0
         for a in range(d):
             diag[i, a] = c
-    h2 = h * h
+    u = jac.u
     for s in range(springs.ends.shape[0]):
-        kax, ktr, kd = _spring_blocks(Y, s, springs, d, u)
         for a in range(d):
-            val = (h * kd + h2 * kax) * u[a] * u[a] + h2 * ktr * (1.0 - u[a] * u[a])
+            uu = u[a, s] * u[a, s]
+            val = jac.axial[s] * u[a, s] * u[a, s] + jac.transverse[s] * (1.0 - uu)
             for e in (springs.ends[s, 0], springs.ends[s, 1]):
                 if particles.inv_mass[e] != 0.0:
                     diag[e, a] += val
@@ -131,10 +140,11 @@ def _dot(A, B):
 
 
 @kernel
-def implicit_euler_step(h, Y, particles, springs, work, fxv, u):
-    """One backward-Euler step, given the force f0 at ``Y`` already in ``fxv[0]``.
+def implicit_euler_step(h, Y, particles, springs, jac, work, fxv):
+    """One backward-Euler step, given the force f0 at ``Y`` already in ``fxv[0]``; ``jac``
+    (``SpringJacobians``) is written here and read by the CG iterations.
 
-    ``u`` is scratch of length d. Returns the number of CG iterations, or -1 if CG broke down.
+    Returns the number of CG iterations, or -1 if CG broke down.
     """
     n, _, d = Y.shape
     f0 = fxv[0]
@@ -150,18 +160,19 @@ def implicit_euler_step(h, Y, particles, springs, work, fxv, u):
         for a in range(d):
             v0[i, a] = Y[i, 1, a]
             b[i, a] = 0.0
+    _spring_jacobians(Y, h, springs, jac)
     # b = h (f0 + h dF/dx v0), filtered
-    _stiffness_times(Y, springs, v0, b, u)
+    _stiffness_times(springs, jac, v0, b)
     for i in range(n):
         free = particles.inv_mass[i] != 0.0
         for a in range(d):
             b[i, a] = h * (f0[i, a] + h * b[i, a]) if free else 0.0
-    _diagonal(Y, h, particles, springs, diag, u)
+    _diagonal(h, particles, springs, jac, diag)
     # CG from dv = explicit guess h f0 / m
     for i in range(n):
         for a in range(d):
             dv[i, a] = b[i, a] / diag[i, a]
-    _apply(Y, h, particles, springs, dv, ap, u)
+    _apply(h, particles, springs, jac, dv, ap)
     for i in range(n):
         for a in range(d):
             r[i, a] = b[i, a] - ap[i, a]
@@ -172,7 +183,7 @@ def implicit_euler_step(h, Y, particles, springs, work, fxv, u):
     maxiter = max(CG_MIN_ITER, 4 * n * d)
     it = 0
     while it < maxiter and math.sqrt(_dot(r, r)) > CG_RTOL * bnorm:
-        _apply(Y, h, particles, springs, p, ap, u)
+        _apply(h, particles, springs, jac, p, ap)
         pap = _dot(p, ap)
         if not pap > 0.0:
             return -1

@@ -10,7 +10,8 @@ A scene is packed into a handful of plain arrays so that one compiled call advan
 - ``flags``  ``(N_FLAGS,)`` int64 switches: a force whose flag is 0 costs nothing.
 - ``ctrl``   ``(n, d)`` control force (N), set from outside between steps.
 - ``sp_ij``  ``(n_springs, 2)`` int64 spring end points; ``sp_par`` ``(SP_ROWS, n_springs)``,
-  a row per parameter like ``pp`` (the spring loops vectorise over its rows).
+  a row per parameter like ``pp`` (the spring loops vectorise over its rows), then the rows the
+  implicit solve fills at each step's start with each spring's Jacobian blocks.
 - ``vort``   ``(n_vortices, VX_COLS)`` vortex / tornado rows.
 - ``planes`` ``(n_planes, PL_COLS)`` collision planes (unit normals).
 - ``work``   ``(WORK_ROWS, n, 2, d)`` scratch states owned by the system (no allocation per step).
@@ -38,7 +39,15 @@ N_FLAGS = 8
 SP_KS = 0  # stiffness (N/m)
 SP_KD = 1  # damping (kg/s)
 SP_REST = 2  # rest length (m)
-SP_ROWS = 3
+SP_PARAMS = 3  # the rows above: what a force packs
+# written by the implicit solve from the state at each step's start, read by its CG iterations
+# (sim.kernels.record.SpringJacobians): never parameters, never read before they are written
+SP_U = 3  # unit direction of x_i - x_j, three rows (d used)
+SP_K_AXIAL = 6  # -dF/dx along it (N/m)
+SP_K_TRANSVERSE = 7  # -dF/dx across it (N/m)
+SP_A_AXIAL = 8  # the system matrix's block along it, h kd + h^2 k_axial (kg)
+SP_A_TRANSVERSE = 9  # and across it, h^2 k_transverse (kg)
+SP_ROWS = 10
 
 # vortex columns of ``vort``: centre (3), unit axis (3), magnitude, tightness, pull, core radius
 VX_C = 0

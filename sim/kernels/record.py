@@ -8,6 +8,8 @@ is a few integers), so a force law reads ``springs.rest[s]``, not ``sp_par[SP_RE
 - ``Particles``: each particle's mass, inverse mass, drag coefficient and q B (rows of ``pp``);
 - ``Springs``: each spring's end points, stiffness, damping and rest length (``sp_ij``,
   rows of ``sp_par``);
+- ``SpringJacobians``: each spring's force Jacobian blocks at a step's start, which the implicit
+  solve writes once and its CG iterations read (the further rows of ``sp_par``);
 - ``Vortices``: each vortex's centre, axis, magnitude, tightness, pull and core (columns of
   ``vort``);
 - ``Planes``: each plane's point, normal, restitution, friction, contact tolerance and rest
@@ -36,9 +38,14 @@ from .layout import (
     PP_M,
     PP_MINV,
     PP_QB,
+    SP_A_AXIAL,
+    SP_A_TRANSVERSE,
+    SP_K_AXIAL,
+    SP_K_TRANSVERSE,
     SP_KD,
     SP_KS,
     SP_REST,
+    SP_U,
     VX_AXIS,
     VX_C,
     VX_CORE,
@@ -57,7 +64,8 @@ class Scene(NamedTuple):
     flags: np.ndarray  # (N_FLAGS,) int64: which per-particle forces the scene has
     ctrl: np.ndarray  # (n, d) control force (N)
     sp_ij: np.ndarray  # (n_springs, 2) int64 spring ends
-    sp_par: np.ndarray  # (SP_ROWS, n_springs) stiffness (N/m), damping (kg/s), rest length (m)
+    sp_par: np.ndarray  # (SP_ROWS, n_springs) stiffness (N/m), damping (kg/s), rest length (m),
+    # then the implicit solve's spring Jacobians
     vort: np.ndarray  # (n_vortices, VX_COLS) vortex and tornado rows
     planes: np.ndarray  # (n_planes, PL_COLS) collision planes
     work: np.ndarray  # (WORK_ROWS, n, 2, d) scratch states
@@ -80,6 +88,21 @@ class Springs(NamedTuple):
     stiffness: np.ndarray  # (m,) ks (N/m)
     damping: np.ndarray  # (m,) kd (kg/s)
     rest: np.ndarray  # (m,) rest length (m)
+
+
+class SpringJacobians(NamedTuple):
+    """Each spring's Jacobian blocks at the state a backward-Euler step starts from, written
+    there by :mod:`sim.kernels.implicit` and read by every CG iteration of that step (so each
+    iteration applies the blocks instead of recomputing a square root and four divisions per
+    spring): views of the rows of ``sp_par`` after its parameters. With a spring's unit
+    direction u, -dF/dx = k_axial u u^T + k_transverse (I - u u^T); the system matrix's block
+    is axial u u^T + transverse (I - u u^T)."""
+
+    u: np.ndarray  # (3, m) unit direction of x_i - x_j (0 for coincident ends); d rows used
+    k_axial: np.ndarray  # (m,) ks (N/m), 0 for coincident ends
+    k_transverse: np.ndarray  # (m,) ks max(0, 1 - rest / length) (N/m)
+    axial: np.ndarray  # (m,) h kd + h^2 k_axial (kg)
+    transverse: np.ndarray  # (m,) h^2 k_transverse (kg)
 
 
 class Vortices(NamedTuple):
@@ -119,6 +142,12 @@ def springs_view(sp_ij, sp_par):
     return Springs(sp_ij, sp_par[SP_KS], sp_par[SP_KD], sp_par[SP_REST])
 
 
+def spring_jacobians_view(sp_par):
+    """The implicit solve's named rows of ``sp_par`` ``(SP_ROWS, m)``."""
+    return SpringJacobians(sp_par[SP_U:SP_U + 3], sp_par[SP_K_AXIAL], sp_par[SP_K_TRANSVERSE],
+                           sp_par[SP_A_AXIAL], sp_par[SP_A_TRANSVERSE])
+
+
 def vortices_view(vort):
     """The named columns of ``vort`` ``(k, VX_COLS)``."""
     return Vortices(vort[:, VX_C:VX_C + 3], vort[:, VX_AXIS:VX_AXIS + 3], vort[:, VX_MAG],
@@ -134,6 +163,7 @@ def planes_view(planes):
 #: the views as kernels, for kernels only (``view_kernel``: Python has the functions above)
 particles_of = view_kernel(particles_view)
 springs_of = view_kernel(springs_view)
+spring_jacobians_of = view_kernel(spring_jacobians_view)
 vortices_of = view_kernel(vortices_view)
 planes_of = view_kernel(planes_view)
 
@@ -145,6 +175,7 @@ def particles_block(particles, lo, hi):
                      particles.qb[:, lo:hi])
 
 
-__all__ = ["Particles", "Planes", "Scene", "Springs", "Vortices", "particles_block",
-           "particles_of", "particles_view", "planes_of", "planes_view", "springs_of",
-           "springs_view", "vortices_of", "vortices_view"]
+__all__ = ["Particles", "Planes", "Scene", "SpringJacobians", "Springs", "Vortices",
+           "particles_block", "particles_of", "particles_view", "planes_of", "planes_view",
+           "spring_jacobians_of", "spring_jacobians_view", "springs_of", "springs_view",
+           "vortices_of", "vortices_view"]

@@ -116,7 +116,15 @@ from .layout import (
     W_Y0,
     W_YNEW,
 )
-from .record import Scene, particles_block, particles_of, planes_of, springs_of, vortices_of
+from .record import (
+    Scene,
+    particles_block,
+    particles_of,
+    planes_of,
+    spring_jacobians_of,
+    springs_of,
+    vortices_of,
+)
 
 # isort: split
 # SPEC BEGIN
@@ -348,8 +356,8 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         # solved in place in N; the derivative leaves f0 in fxv[0], its output is scratch
         copy_flat(nf, sf)
         deriv(t, N, S, work[W_K4], h, lst, nc, sc)
-        if implicit_euler_step(h, N, particles_of(sc.pp), springs_of(sc.sp_ij, sc.sp_par), work,
-                               sc.fxv, sc.fxv[1, 0]) < 0:
+        if implicit_euler_step(h, N, particles_of(sc.pp), springs_of(sc.sp_ij, sc.sp_par),
+                               spring_jacobians_of(sc.sp_par), work, sc.fxv) < 0:
             return -1
     return 0
 
