@@ -75,17 +75,22 @@ def rate_timer(fn: Callable[[int], None], calls: int, per_call: int) -> Callable
     return timed
 
 
-def single_env_timer(env_id: str, steps: int) -> Callable[[], float]:
-    """Env steps per second of ``gymnasium.make(env_id)`` (with its default wrappers)."""
+def single_env_timer(env_id: str, steps: int, samples: int = 1) -> Callable[[], float]:
+    """Env steps per second of ``gymnasium.make(env_id)`` (with its default wrappers), ``steps``
+    steps per sample, under random actions that differ from sample to sample for ``samples``
+    samples in a row (then repeat)."""
     import gymnasium as gym
 
     env = gym.make(env_id)
     env.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape))
+    acts = np.random.default_rng(0).uniform(-1, 1, (steps * samples,
+                                                    *env.action_space.shape))
     acts = acts.astype(np.float32)
+    taken = [0]
 
     def step(k: int) -> None:
-        _, _, terminated, truncated, _ = env.step(acts[k])
+        _, _, terminated, truncated, _ = env.step(acts[taken[0]])
+        taken[0] = (taken[0] + 1) % acts.shape[0]
         if terminated or truncated:
             env.reset()
 
@@ -237,8 +242,14 @@ def _report(args: argparse.Namespace) -> int:
         timers["vector", env_id], timers["bare", env_id] = actuated_vector_timers(
             env_id, FIELD_N, calls)
     cloth = particle_env.CLOTH_FOLD_ID
-    # a ClothFold step costs ~1,000x a ChainReach one: a few calls per sample
-    timers["single", cloth] = single_env_timer(cloth, 20 if args.quick else 50)
+    # a ClothFold step costs ~1,000x a ChainReach one: a few calls per sample for the vector
+    # env; for the single one a whole episode per sample, each with actions of its own: its
+    # cost swings with the cloth's motion (no CG iterations at rest, 50-110 per substep while
+    # a picker drags it), and one episode's random pickers may never reach the cloth
+    from .cloth_fold import ClothFoldEnv
+
+    timers["single", cloth] = single_env_timer(cloth, ClothFoldEnv.default_max_episode_steps,
+                                               10)
     for n in CLOTH_NS:
         timers["vector", cloth, n], timers["bare", cloth, n] = actuated_vector_timers(
             cloth, n, 2 if args.quick else 3)
