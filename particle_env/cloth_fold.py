@@ -120,9 +120,10 @@ class ClothFoldEnv(PickerTaskEnv):
       stable with symplectic Euler at 25 substeps and RK4 at 13 and diverged at 20 and 10.
       ``integrator="symplectic_euler", substeps=40`` (h = 1.25 ms) folds as well as the default
       at about 5x the speed (scripted fold, mean time per step: the implicit solve's CG
-      iterations dominate while pickers move the cloth). Implicit Euler has no bound, but at 2 substeps (h = 25 ms; contact forces are
-      explicit) a released fold crumpled (distance 0.03-0.06 m, the fixed half shifted 2-18 cm)
-      where 4 substeps settle it like the explicit methods do (0.014-0.018 m).
+      iterations dominate while pickers move the cloth). Implicit Euler has no bound, but at 2
+      substeps (h = 25 ms; contact forces are explicit) a released fold crumpled (distance
+      0.03-0.06 m, the fixed half shifted 2-18 cm) where 4 substeps settle it like the explicit
+      methods do (0.014-0.018 m).
     - ``render_mode``: None, "rgb_array" or "human" (a top view).
 
     Allowed: n_side an even integer >= 4; stiffness, shear_stiffness, bend_stiffness, friction,
