@@ -70,15 +70,19 @@ def coupled_forces(t, Y, sc, f):
         call_field(sc.field, t, sc.fxv[1], sc.fxv[2], f)
 
 
-@inline_kernel
-def derivative(t, Y, Yc, D, h, lst, nc, sc):
+@kernel
+def deriv(t, Y, Yc, D, h, lst, nc, sc):
     """dY/dt = [v, f/m] at ``Y`` and time ``t`` into ``D`` (the seed's loop: clear the
     accumulator, sum every force, gather), the force left in ``sc.fxv[0]``.
 
     The contacts are decided by the step's start state ``Yc``: with ``nc`` >= 0 the particles
     in contact are the first ``nc`` of ``lst`` (``contacts_of``), with -1 every particle is
-    tested; ``h`` is the step the derivative serves (it caps friction). Inlined where it is
-    called (``deriv`` is the called kernel): see ``deriv``."""
+    tested; ``h`` is the step the derivative serves (it caps friction).
+
+    A kernel of its own, for the stages that call it. Inlined at every stage it would take
+    numba longer to compile than the call costs; the call costs about 20 ns, the price of
+    passing the scene record's arrays, which only matters for scenes of a few particles. The
+    one stage loop that inlines it (``derivative``) is ``deriv_stage``'s caller."""
     particles = particles_of(sc.pp)
     planes = planes_of(sc.planes)
     f = sc.fxv[0]
@@ -96,13 +100,12 @@ def derivative(t, Y, Yc, D, h, lst, nc, sc):
         gather_particle(particles, Y, f, D, i, DIM)
 
 
-@kernel
-def deriv(t, Y, Yc, D, h, lst, nc, sc):
-    """``derivative`` as a kernel of its own, for the stages that call it. Inlined at every
-    stage it would take numba longer to compile than the call costs; the call costs about
-    20 ns, the price of passing the scene record's arrays, which only matters for scenes of a
-    few particles. The one stage loop that inlines it is ``deriv_stage``'s caller."""
-    derivative(t, Y, Yc, D, h, lst, nc, sc)
+#: ``deriv`` inlined, for ``deriv_stage``; only ever inlined into a kernel, never compiled on its
+#: own (it would share ``deriv``'s cache entry). ``deriv`` is compiled from the function itself
+#: rather than as a kernel that inlines this: numba deep-copies an inlined function's IR twice
+#: at each call site, and for this IR, with the force and contact laws inlined into it, that
+#: took about 4 s of a cold scene's compile
+derivative = inline_kernel(deriv.py_func)
 
 
 @kernel
