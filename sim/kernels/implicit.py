@@ -12,7 +12,9 @@ dF/dx is -ks [u u^T + max(0, 1 - r/L) (I - u u^T)], the transverse term clamped 
 spring is compressed and the damping term's position derivative dropped, so the system matrix
 stays symmetric positive definite; at L = 0 the block is 0. Gravity, control, magnetic, vortex,
 user fields and contact forces enter explicitly through f0. ``particles`` and ``springs`` are the
-scene's named views (``Particles``, ``Springs`` of :mod:`sim.kernels.record`).
+scene's named views (``Particles``, ``Springs`` of :mod:`sim.kernels.record`); each spring's
+Jacobian blocks are computed once per step into ``jac`` (``SpringJacobians``), and the CG
+iterations, the stiffness product and the preconditioner read them.
 """
 
 import math
@@ -122,8 +124,8 @@ def _diagonal(h, particles, springs, jac, diag):
     u = jac.u
     for s in range(springs.ends.shape[0]):
         for a in range(d):
-            uu = u[a, s] * u[a, s]
-            val = jac.axial[s] * u[a, s] * u[a, s] + jac.transverse[s] * (1.0 - uu)
+            val = (jac.axial[s] * u[a, s] * u[a, s]
+                   + jac.transverse[s] * (1.0 - u[a, s] * u[a, s]))
             for e in (springs.ends[s, 0], springs.ends[s, 1]):
                 if particles.inv_mass[e] != 0.0:
                     diag[e, a] += val
