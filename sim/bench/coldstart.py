@@ -24,6 +24,7 @@ import tempfile
 import textwrap
 
 import sim
+from sim.bench.speed import FLOOR_FRICTION
 
 #: build a scene with ``sim.bench.speed.chain_scene`` and take one step; prints import and
 #: total seconds
@@ -33,7 +34,7 @@ t0 = time.perf_counter()
 import sim
 from sim.bench.speed import chain_scene
 t1 = time.perf_counter()
-ps = chain_scene({n}, {d}, springs={springs}, drag={drag}, floor={floor})
+ps = chain_scene({n}, {d}, springs={springs}, drag={drag}, floor={floor}, friction={friction})
 ps.step(1e-4, {method!r})
 print(t1 - t0, time.perf_counter() - t0)
 """
@@ -55,9 +56,11 @@ def scene_rows(quick: bool) -> list[tuple[str, str]]:
     """(label, snippet) for the README's scenes."""
     def scene(method: str, n: int, d: int = 2, springs: bool = True, drag: bool = True,
               floor: bool = True) -> str:
-        return _SCENE.format(n=n, d=d, springs=springs, drag=drag, floor=floor, method=method)
+        return _SCENE.format(n=n, d=d, springs=springs, drag=drag, floor=floor, method=method,
+                             friction=FLOOR_FRICTION.get(method, 0.3))
 
-    rows = [(f"chain n=1024 {method}", scene(method, 1024))
+    rows = [(f"chain n=1024 {method}" + (" (no friction)" if method in FLOOR_FRICTION else ""),
+             scene(method, 1024))
             for method in (("rk4",) if quick else sim.METHODS)]
     rows.append(("chain n=100000 rk4 (streamed)", scene("rk4", 100_000)))
     if not quick:
