@@ -343,8 +343,20 @@ class ParticleSystem:
             self._args = (scene.field, scene.pp, scene.g, scene.flags, self._control,
                           scene.sp_ij, scene.sp_par, scene.vort, scene.planes, scene.work,
                           scene.fxv)
-            # scratch of the fixed-step kernel, which steps the scene as a batch of one copy
+            # the fixed-step batch kernel's arguments for the scene as a batch of one copy
+            # (views, made once): its chunks [[0, 1]], counter, home row, state and time, then
+            # after dt, nsteps and max_abs its status and steps done and the scene. Python calls
+            # the batch kernel itself: a kernel around it that made these views took numba
+            # ~2 s of a cold scene's compile (it re-optimises the batch kernel linked into it)
             self._ints, self._ts = np.zeros(5, _I64), np.zeros(1)
+            ints = self._ints
+            ints[1] = 1
+            self._one = (ints[0:2].reshape(1, 2), ints[2:3], 0, self._Y[None], self._ts)
+            self._status_done = ints[3:5]
+            self._one_scene = (ints[3:4], ints[4:5], scene.field, scene.pp[None],
+                               scene.g[None], scene.flags, self._control[None], scene.sp_ij,
+                               scene.sp_par[None], scene.vort[None], scene.planes[None],
+                               scene.work[None], scene.fxv[None])
             self._modules = {}
             self._schedule: np.ndarray | None = None  # made when a streamed step needs it
             self._particle_run = scene.fixed_own_force() and scene.planes.shape[0] == 0
@@ -352,7 +364,7 @@ class ParticleSystem:
 
     @property
     def kernel_args(self) -> tuple:
-        """The scene as the kernels take it, after ``advance``'s state and step arguments:
+        """The scene as the kernels take it, after their state and step arguments:
         ``(field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv)`` (see
         ``sim.kernels.layout``). The arrays are shared with the system, not copied."""
         self.packed()
@@ -631,8 +643,11 @@ class ParticleSystem:
             status, done = module.advance_streamed(self._Y, self.t, dt, nsteps, self.max_abs,
                                                    self._schedule, *self._args)
         else:
-            status, done = module.advance(self._Y, self.t, dt, nsteps, self.max_abs,
-                                          self._ints, self._ts, *self._args)
+            ints = self._ints
+            ints[2] = 0  # no chunk taken yet
+            self._ts[0] = self.t
+            module.advance_batch(*self._one, dt, nsteps, self.max_abs, *self._one_scene)
+            status, done = self._status_done.tolist()
         self.t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
@@ -725,7 +740,7 @@ class ParticleSystem:
         plain pickle would cut (a copy's ``get_state`` would then not see its own steps)."""
         state = self.__dict__.copy()
         for derived in ("_Y", "_scene", "_args", "_schedule", "_particle_run", "_ints",
-                        "_ts",
+                        "_ts", "_one", "_one_scene", "_status_done",
                         "_modules", "_stages"):
             state.pop(derived, None)
         state["_y"] = np.array(self._y)

@@ -57,8 +57,7 @@ def compiled_kernels() -> int:
     kernel of ``sim.kernels.specialise``'s modules)."""
     return sum(len(getattr(module, name).signatures)
                for module in list(specialise._MODULES.values())
-               for name in ("advance", "advance_batch", "advance_streamed", "advance_adaptive",
-                            "deriv"))
+               for name in ("advance_batch", "advance_streamed", "advance_adaptive", "deriv"))
 
 
 @pytest.fixture

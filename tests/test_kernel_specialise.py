@@ -38,9 +38,9 @@ print(json.dumps({
     "specs": [list(spec) for spec, _ in mods],
     "files": sorted(os.listdir(specialise.generated_dir())),
     "compiled": {spec.name: {name: len(getattr(m, name).signatures) for name in
-                 ("advance", "advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
+                 ("advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
                  for spec, m in mods},
-    "hits": sum(sum(m.advance.stats.cache_hits.values()) for _, m in mods),
+    "hits": sum(sum(m.advance_batch.stats.cache_hits.values()) for _, m in mods),
     "y": ps.get_state().tolist(),
 }))
 """
@@ -58,9 +58,8 @@ def test_a_scene_compiles_only_its_own_composition_and_a_later_process_loads_it(
     cold = _probe(tmp_path)
     assert cold["specs"] == [list(Spec(M_RK4, 2, derivative.NO_SPRINGS, True))]
     assert cold["files"] == ["derivative_2d_planes_listed.py", "rk4_2d_planes.py"]
-    # the system's kernel and the batch kernel it calls, which a batch would call itself
-    assert cold["compiled"] == {"rk4_2d_planes": {"advance": 1, "advance_batch": 1,
-                                                  "advance_streamed": 0,
+    # the batch kernel, which steps a system as a batch of one copy, and its derivative
+    assert cold["compiled"] == {"rk4_2d_planes": {"advance_batch": 1, "advance_streamed": 0,
                                                   "advance_adaptive": 0, "deriv": 1}}
     folder = next(tmp_path.glob("sim-specialised/*"))
     stamps = {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")}

@@ -1,6 +1,6 @@
 """Drop numba's cached kernels when any kernel source changed.
 
-numba keys a cached function by its own source file only, yet the compiled code of ``advance``
+numba keys a cached function by its own source file only, yet the compiled code of ``advance_batch``
 contains the force, contact and integrator kernels of the other files it calls. After an edit or
 an upgrade that touches one file, the cache would keep serving stale machine code. So each
 package with kernels records a digest of every kernel source it depends on next to its cache and

@@ -442,30 +442,6 @@ def advance_batch(chunks, taken, home, Y, t0, dt, nsteps, max_abs, status, done,
     return bad
 
 
-@inline_kernel
-def one_copy(a):
-    """``a`` as a batch of one copy: a view with a leading axis of 1."""
-    return a.reshape((1,) + a.shape)  # noqa: RUF005 (numba: no starred tuple displays)
-
-
-@kernel
-def advance(Y, t0, dt, nsteps, max_abs, ints, ts, field, pp, g, flags, ctrl, sp_ij, sp_par, vort,
-            planes, work, fxv):
-    """``nsteps`` fixed steps of one scene: ``advance_batch`` on it as a batch of one copy
-    (views made here: the same compiled batch kernel serves systems and batches, and the call
-    from Python passes 18 arguments, not 21). ``ints`` (int64, 5) and ``ts`` (float64, 1) are
-    scratch; returns (status, steps done)."""
-    ints[0] = 0
-    ints[1] = 1
-    ints[2] = 0
-    ts[0] = t0
-    advance_batch(ints[0:2].reshape((1, 2)), ints[2:3], 0, one_copy(Y), ts, dt, nsteps, max_abs,
-                  ints[3:4], ints[4:5], field, one_copy(pp), one_copy(g), flags, one_copy(ctrl),
-                  sp_ij, one_copy(sp_par), one_copy(vort), one_copy(planes), one_copy(work),
-                  one_copy(fxv))
-    return ints[3], ints[4]
-
-
 # -- adaptive Dormand-Prince: 5(4) (rk45) and 8(5,3) (dop853) -----------------------------------
 
 #: the adaptive method's stage scratch rows (``advance_adaptive``'s ``K``; the last row is the
@@ -689,8 +665,9 @@ def step_streamed(t, h, S, N, sc, max_abs, sched):
 
 @kernel
 def advance_streamed(Y, t0, dt, nsteps, max_abs, sched, *scene):
-    """``advance`` with streamed steps (explicit methods only): bitwise the same result, faster
-    once a scene's scratch states outgrow the cache (``sim.kernels.fused.use_streamed``)."""
+    """``nsteps`` steps of one scene as ``advance_batch`` takes them, streamed (explicit methods
+    only): bitwise the same result, faster once a scene's scratch states outgrow the cache
+    (``sim.kernels.fused.use_streamed``)."""
     sc = Scene(*scene)
     size = Y.size
     B = sc.work[W_Y0]
@@ -708,5 +685,5 @@ def advance_streamed(Y, t0, dt, nsteps, max_abs, sched, *scene):
     return OK, nsteps
 
 
-__all__ = ["advance", "advance_adaptive", "advance_batch", "advance_streamed", "deriv",
+__all__ = ["advance_adaptive", "advance_batch", "advance_streamed", "deriv",
            "deriv_all"]
