@@ -188,7 +188,8 @@ class BatchSystem:
         module = self._modules.get(code)
         if module is None:
             module = self._modules[code] = kernels(Spec.of(code, self.dim, self.sp_ij.shape[0],
-                                                           self.planes.shape[1]))
+                                                           self.planes.shape[1],
+                                                           self.vort.shape[1]))
         return module
 
     # -- views -----------------------------------------------------------------------------

@@ -1,10 +1,10 @@
 """Kernels compiled for the scene at hand (``sim.kernels.specialise``).
 
 A scene compiles the copy of the kernel templates made for its composition (integrator,
-dimension, springs, planes) and nothing else; the copies' files are written once and reused by
-later processes, whose kernels load from numba's cache. Their results are those of the NumPy
-reference (``tests/test_sim_reference.py``) and bitwise the same whichever path a scene takes
-(``tests/test_sim_streamed.py``, ``tests/test_sim_fixed_force.py``).
+dimension, springs, planes, vortices) and nothing else; the copies' files are written once and
+reused by later processes, whose kernels load from numba's cache. Their results are those of the
+NumPy reference (``tests/test_sim_reference.py``) and bitwise the same whichever path a scene
+takes (``tests/test_sim_streamed.py``, ``tests/test_sim_fixed_force.py``).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ _PROBE = """
 import json, os, sys
 import numpy as np
 import sim
-from sim.kernels import specialise
+from sim.kernels import forces, specialise
 ps = sim.ParticleSystem(np.array([[0.0, 1.0], [1.0, 1.0]]))
 ps.add(sim.Gravity([0.0, -9.81]), sim.Plane([0.0, 0.0], [0.0, 1.0]))
 ps.run(0.01, 1e-3, "rk4")
@@ -41,6 +41,8 @@ print(json.dumps({
                  ("advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
                  for spec, m in mods},
     "hits": sum(sum(m.advance_batch.stats.cache_hits.values()) for _, m in mods),
+    "vortex kernels": sum(len(k.signatures) for k in (forces.add_vortices_2d,
+                                                      forces.add_vortices_3d)),
     "y": ps.get_state().tolist(),
 }))
 """
@@ -61,6 +63,7 @@ def test_a_scene_compiles_only_its_own_composition_and_a_later_process_loads_it(
     # the batch kernel, which steps a system as a batch of one copy, and its derivative
     assert cold["compiled"] == {"rk4_2d_planes": {"advance_batch": 1, "advance_streamed": 0,
                                                   "advance_adaptive": 0, "deriv": 1}}
+    assert cold["vortex kernels"] == 0  # a scene without vortices does not compile theirs
     folder = next(tmp_path.glob("sim-specialised/*"))
     stamps = {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")}
     warm = _probe(tmp_path)
@@ -96,6 +99,28 @@ def test_spring_counts_and_planes_choose_the_composition() -> None:
     assert Spec.of(M_RK4, 2, 64, 2).springs == derivative.MANY_SPRINGS
     assert Spec.of(M_RK4, 3, 64, 2).name == "rk4_3d_springs2_planes"
     assert Spec.of(M_EULER, 3, 64, 2).derivative_name == "derivative_3d_springs2_planes"
+    assert Spec.of(M_RK4, 2, 0, 0, n_vortices=2).name == "rk4_2d_vortices"
+    assert Spec.of(M_RK4, 2, 0, 1, n_vortices=1).derivative_name == (
+        "derivative_2d_planes_listed_vortices")
+    assert "VORTICES = False\n" in Spec.of(M_RK4, 2, 0, 0).derivative_source()
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_scene_with_vortices_compiles_the_copy_that_adds_them(batched: bool) -> None:
+    ps = sim.ParticleSystem(np.array([[0.5, 0.0], [0.0, 1.0]]))
+    ps.add(sim.Vortex([0.0, 0.0], 2.0))
+    if batched:
+        system = sim.BatchSystem(ps, 2)
+        system.advance(1e-3, 1, "euler")
+        modules = system._modules
+    else:
+        ps.step(1e-3, "euler")
+        modules = ps._modules
+    assert [m.__name__.rsplit("_generated_", 1)[1] for m in modules.values()] == [
+        "euler_2d_vortices"]
+    # the swirl turned the particle on the x axis towards +y (counter-clockwise)
+    v = system.v[0] if batched else ps.v
+    assert v[0, 1] > 0.0
 
 
 def test_methods_that_handle_contacts_alike_share_a_derivative() -> None:

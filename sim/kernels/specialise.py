@@ -2,11 +2,12 @@
 
 A composition (``Spec``) is what a scene's kernels need to know before they are compiled: the
 integrator, the dimension, whether the scene has springs (a few are added inline, many take the
-vectorised runs) and whether it has planes. ``kernels(spec)`` writes the source of the two
-templates with the constants of ``spec``, :mod:`sim.kernels.derivative` (shared by the
-integrators that handle contacts alike) and :mod:`sim.kernels.steps`, each to a file of its own,
-and imports them; numba compiles each function of such a module on its first call and caches it
-next to the file, so a scene compiles only its own code, once, and later processes load it.
+vectorised runs), whether it has planes and whether it has vortices. ``kernels(spec)`` writes
+the source of the two templates with the constants of ``spec``, :mod:`sim.kernels.derivative`
+(shared by the integrators that handle contacts alike) and :mod:`sim.kernels.steps`, each to a
+file of its own, and imports them; numba compiles each function of such a module on its first
+call and caches it next to the file, so a scene compiles only its own code, once, and later
+processes load it.
 
 The files live in ``$NUMBA_CACHE_DIR/sim-specialised/<digest>`` if that variable is set, else in
 ``$XDG_CACHE_HOME/particle-sim/specialised/<digest>`` (``~/.cache``), else in the temporary
@@ -67,14 +68,16 @@ class Spec(NamedTuple):
     dim: int  # 2 or 3
     springs: int = derivative.NO_SPRINGS  # NO_SPRINGS, FEW_SPRINGS or MANY_SPRINGS
     planes: bool = False
+    vortices: bool = False
 
     @classmethod
-    def of(cls, method: int, dim: int, n_springs: int, n_planes: int) -> Spec:
-        """The composition of a scene with ``n_springs`` springs and ``n_planes`` planes,
-        stepped with integrator code ``method``."""
+    def of(cls, method: int, dim: int, n_springs: int, n_planes: int,
+           n_vortices: int = 0) -> Spec:
+        """The composition of a scene with ``n_springs`` springs, ``n_planes`` planes and
+        ``n_vortices`` vortices and tornadoes, stepped with integrator code ``method``."""
         springs = (derivative.NO_SPRINGS if n_springs == 0 else
                    derivative.FEW_SPRINGS if n_springs < CALL_MIN else derivative.MANY_SPRINGS)
-        return cls(int(method), int(dim), springs, n_planes > 0)
+        return cls(int(method), int(dim), springs, n_planes > 0, n_vortices > 0)
 
     @property
     def listed(self) -> bool:
@@ -92,6 +95,8 @@ class Spec(NamedTuple):
             parts.append("planes")
         if self.listed:
             parts.append("listed")
+        if self.vortices:
+            parts.append("vortices")
         return "_".join(parts)
 
     @property
@@ -102,6 +107,8 @@ class Spec(NamedTuple):
             parts.append(f"springs{self.springs}")
         if self.planes:
             parts.append("planes")
+        if self.vortices:
+            parts.append("vortices")
         return "_".join(parts)
 
     def derivative_source(self) -> str:
@@ -111,6 +118,7 @@ class Spec(NamedTuple):
             f"SPRINGS = {SPRING_CONSTANTS[self.springs]}",
             f"PLANES = {self.planes}",
             f"LISTED = {self.listed}",
+            f"VORTICES = {self.vortices}",
         ], self)
 
     def source(self) -> str:
