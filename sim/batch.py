@@ -189,7 +189,8 @@ class BatchSystem:
         if module is None:
             module = self._modules[code] = kernels(Spec.of(code, self.dim, self.sp_ij.shape[0],
                                                            self.planes.shape[1],
-                                                           self.vort.shape[1]))
+                                                           self.vort.shape[1],
+                                                           self.field != 0))
         return module
 
     # -- views -----------------------------------------------------------------------------

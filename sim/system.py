@@ -182,11 +182,11 @@ def _system_layout(n: int, d: int) -> aligned.Layout:
 
 
 @functools.lru_cache(maxsize=1024)
-def _composed_kernels(code: int, dim: int, n_springs: int, planes: bool,
-                      vortices: bool) -> types.ModuleType:
+def _composed_kernels(code: int, dim: int, n_springs: int, planes: bool, vortices: bool,
+                      field: bool) -> types.ModuleType:
     """``kernels(Spec.of(...))`` for a scene's composition, remembered: a new system of a
     composition seen before finds its kernels with one look-up."""
-    return kernels(Spec.of(code, dim, n_springs, int(planes), int(vortices)))
+    return kernels(Spec.of(code, dim, n_springs, int(planes), int(vortices), field))
 
 
 def _is_one(substeps: object) -> bool:
@@ -663,7 +663,7 @@ class ParticleSystem:
             scene = self.packed()
             module = self._modules[code] = _composed_kernels(
                 code, self.dim, scene.sp_ij.shape[0], scene.planes.shape[0] > 0,
-                scene.vort.shape[0] > 0)
+                scene.vort.shape[0] > 0, scene.field != 0)
         return module
 
     def _check_field(self, t: float, Y: np.ndarray, dt: float = 0.0) -> None:

@@ -1,10 +1,11 @@
 """Kernels compiled for the scene at hand (``sim.kernels.specialise``).
 
 A scene compiles the copy of the kernel templates made for its composition (integrator,
-dimension, springs, planes, vortices) and nothing else; the copies' files are written once and
-reused by later processes, whose kernels load from numba's cache. Their results are those of the
-NumPy reference (``tests/test_sim_reference.py``) and bitwise the same whichever path a scene
-takes (``tests/test_sim_streamed.py``, ``tests/test_sim_fixed_force.py``).
+dimension, springs, planes, vortices, user field) and nothing else; the copies' files are
+written once and reused by later processes, whose kernels load from numba's cache. Their results
+are those of the NumPy reference (``tests/test_sim_reference.py``) and bitwise the same
+whichever path a scene takes (``tests/test_sim_streamed.py``,
+``tests/test_sim_fixed_force.py``).
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ print(json.dumps({
                  ("advance_batch", "advance_streamed", "advance_adaptive", "deriv")}
                  for spec, m in mods},
     "hits": sum(sum(m.advance_batch.stats.cache_hits.values()) for _, m in mods),
-    "vortex kernels": sum(len(k.signatures) for k in (forces.add_vortices_2d,
-                                                      forces.add_vortices_3d)),
+    "vortex and field kernels": sum(len(k.signatures) for k in (
+        forces.add_vortices_2d, forces.add_vortices_3d, forces.copy_xv)),
     "y": ps.get_state().tolist(),
 }))
 """
@@ -63,7 +64,8 @@ def test_a_scene_compiles_only_its_own_composition_and_a_later_process_loads_it(
     # the batch kernel, which steps a system as a batch of one copy, and its derivative
     assert cold["compiled"] == {"rk4_2d_planes": {"advance_batch": 1, "advance_streamed": 0,
                                                   "advance_adaptive": 0, "deriv": 1}}
-    assert cold["vortex kernels"] == 0  # a scene without vortices does not compile theirs
+    # a scene without vortices or a user field does not compile their kernels
+    assert cold["vortex and field kernels"] == 0
     folder = next(tmp_path.glob("sim-specialised/*"))
     stamps = {f.name: f.stat().st_mtime_ns for f in folder.glob("*.py")}
     warm = _probe(tmp_path)
@@ -102,7 +104,13 @@ def test_spring_counts_and_planes_choose_the_composition() -> None:
     assert Spec.of(M_RK4, 2, 0, 0, n_vortices=2).name == "rk4_2d_vortices"
     assert Spec.of(M_RK4, 2, 0, 1, n_vortices=1).derivative_name == (
         "derivative_2d_planes_listed_vortices")
-    assert "VORTICES = False\n" in Spec.of(M_RK4, 2, 0, 0).derivative_source()
+    assert "VORTICES = False\nFIELD = False\n" in Spec.of(M_RK4, 2, 0, 0).derivative_source()
+    assert Spec.of(M_RK4, 3, 0, 0, field=True).name == "rk4_3d_field"
+
+
+def _names(modules: dict) -> list[str]:
+    """The composition names of a system's or a batch's kernel modules."""
+    return [m.__name__.rsplit("_generated_", 1)[1] for m in modules.values()]
 
 
 @pytest.mark.parametrize("batched", [False, True])
@@ -116,8 +124,7 @@ def test_a_scene_with_vortices_compiles_the_copy_that_adds_them(batched: bool) -
     else:
         ps.step(1e-3, "euler")
         modules = ps._modules
-    assert [m.__name__.rsplit("_generated_", 1)[1] for m in modules.values()] == [
-        "euler_2d_vortices"]
+    assert _names(modules) == ["euler_2d_vortices"]
     # the swirl turned the particle on the x axis towards +y (counter-clockwise)
     v = system.v[0] if batched else ps.v
     assert v[0, 1] > 0.0
@@ -188,6 +195,7 @@ def test_a_force_that_depends_on_time_sees_each_system_s_own_time(method: str) -
     ps.step(h, method)
     want = h * t0 + (0.5 * h * h if method == "rk4" else 0.0)
     assert ps.v[0, 0] == pytest.approx(want, rel=1e-15) and ps.t == t0 + h
+    assert _names(ps._modules) == [f"{method}_2d_field"]  # the copy that calls a field
     batch = sim.BatchSystem(sim.ParticleSystem(np.zeros((1, 2))).add(
         sim.ForceField(_pushes_with_time)), 3)
     for b in range(3):
@@ -196,3 +204,4 @@ def test_a_force_that_depends_on_time_sees_each_system_s_own_time(method: str) -
     for b in range(3):
         extra = 0.5 * h * h if method == "rk4" else 0.0
         assert batch.v[b, 0, 0] == pytest.approx(h * t0 * b + extra, rel=1e-15, abs=1e-300)
+    assert _names(batch._modules) == [f"{method}_2d_field"]

@@ -3,16 +3,16 @@
 Each copy sets the constants between the ``SPEC`` markers below and is compiled on its own:
 the dimension, whether the scene has springs (and how many), whether it has planes, whether
 the integrator that calls it lists the step's contacts once (``LISTED``: midpoint, RK4, Verlet,
-rk45) or tests every particle in its single pass, and whether it has vortices. numba treats a
-module's globals as compile-time constants and prunes the branches that test them before it
-types a function, so a copy compiles the spring, contact and vortex code only for scenes that
-have them, and its loops unroll over the ``DIM`` components. The forces on each particle alone
-(gravity, drag, control, magnetic) and a user field are switched by ``flags`` and ``field``
+rk45) or tests every particle in its single pass, whether it has vortices and whether it has a
+user field. numba treats a module's globals as compile-time constants and prunes the branches
+that test them before it types a function, so a copy compiles the spring, contact, vortex and
+field code only for scenes that have them, and its loops unroll over the ``DIM`` components.
+The forces on each particle alone (gravity, drag, control, magnetic) are switched by ``flags``
 instead, once per derivative and outside the particle loops: compiling them costs little, and
 a copy per combination of them would multiply the kernels a process compiles. The vortex
-fields are a kernel of their own, which compiles in about 0.45 s (a slow day) and is optimised
-again in each kernel that links it. The integrators that call it (:mod:`sim.kernels.steps`)
-share one copy.
+fields and the field's copy of the state are kernels of their own, which compile in about
+0.45 and 0.27 s (a slow day) and are optimised again in each kernel that links them. The
+integrators that call it (:mod:`sim.kernels.steps`) share one copy.
 
 ``deriv(t, Y, Yc, D, h, lst, nc, sc)`` writes dY/dt at the state ``Y`` ``(n, 2, d)`` into
 ``D``, for the scene record ``sc`` (:class:`sim.kernels.record.Scene`); ``deriv_all(t, Y, D,
@@ -46,6 +46,7 @@ SPRINGS = MANY_SPRINGS
 PLANES = True
 LISTED = True
 VORTICES = True
+FIELD = True
 # SPEC END
 
 #: shared by every copy of a dimension: compiled once per process
@@ -69,9 +70,10 @@ def coupled_forces(t, Y, sc, f):
     if VORTICES:  # a scene without vortices does not compile their kernel
         if sc.vort.shape[0] > 0:
             ADD_VORTICES(Y, sc.vort, f)
-    if sc.field != 0:
-        copy_xv(Y, sc.fxv)
-        call_field(sc.field, t, sc.fxv[1], sc.fxv[2], f)
+    if FIELD:
+        if sc.field != 0:
+            copy_xv(Y, sc.fxv)
+            call_field(sc.field, t, sc.fxv[1], sc.fxv[2], f)
 
 
 @kernel

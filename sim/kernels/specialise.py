@@ -2,7 +2,7 @@
 
 A composition (``Spec``) is what a scene's kernels need to know before they are compiled: the
 integrator, the dimension, whether the scene has springs (a few are added inline, many take the
-vectorised runs), whether it has planes and whether it has vortices. ``kernels(spec)`` writes
+vectorised runs), whether it has planes, vortices and a user field. ``kernels(spec)`` writes
 the source of the two templates with the constants of ``spec``, :mod:`sim.kernels.derivative`
 (shared by the integrators that handle contacts alike) and :mod:`sim.kernels.steps`, each to a
 file of its own, and imports them; numba compiles each function of such a module on its first
@@ -69,15 +69,17 @@ class Spec(NamedTuple):
     springs: int = derivative.NO_SPRINGS  # NO_SPRINGS, FEW_SPRINGS or MANY_SPRINGS
     planes: bool = False
     vortices: bool = False
+    field: bool = False  # a user ForceField
 
     @classmethod
-    def of(cls, method: int, dim: int, n_springs: int, n_planes: int,
-           n_vortices: int = 0) -> Spec:
-        """The composition of a scene with ``n_springs`` springs, ``n_planes`` planes and
-        ``n_vortices`` vortices and tornadoes, stepped with integrator code ``method``."""
+    def of(cls, method: int, dim: int, n_springs: int, n_planes: int, n_vortices: int = 0,
+           field: bool = False) -> Spec:
+        """The composition of a scene with ``n_springs`` springs, ``n_planes`` planes,
+        ``n_vortices`` vortices and tornadoes and a user field or not, stepped with integrator
+        code ``method``."""
         springs = (derivative.NO_SPRINGS if n_springs == 0 else
                    derivative.FEW_SPRINGS if n_springs < CALL_MIN else derivative.MANY_SPRINGS)
-        return cls(int(method), int(dim), springs, n_planes > 0, n_vortices > 0)
+        return cls(int(method), int(dim), springs, n_planes > 0, n_vortices > 0, bool(field))
 
     @property
     def listed(self) -> bool:
@@ -97,6 +99,8 @@ class Spec(NamedTuple):
             parts.append("listed")
         if self.vortices:
             parts.append("vortices")
+        if self.field:
+            parts.append("field")
         return "_".join(parts)
 
     @property
@@ -109,6 +113,8 @@ class Spec(NamedTuple):
             parts.append("planes")
         if self.vortices:
             parts.append("vortices")
+        if self.field:
+            parts.append("field")
         return "_".join(parts)
 
     def derivative_source(self) -> str:
@@ -119,6 +125,7 @@ class Spec(NamedTuple):
             f"PLANES = {self.planes}",
             f"LISTED = {self.listed}",
             f"VORTICES = {self.vortices}",
+            f"FIELD = {self.field}",
         ], self)
 
     def source(self) -> str:
