@@ -316,24 +316,29 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         T = work[W_TMP]
         tmp = Wf[W_TMP]
         deriv(t, S, S, K1, h, lst, nc, sc)
-        axpy(tmp, sf, 0.5 * h, Wf[W_K1])
-        deriv_again(t + 0.5 * h, T, S, work[W_K2], h, lst, nc, sc)
-        axpy(tmp, sf, 0.5 * h, Wf[W_K2])
-        deriv_again(t + 0.5 * h, T, S, work[W_K3], h, lst, nc, sc)
-        axpy(tmp, sf, h, Wf[W_K3])
-        deriv_again(t + h, T, S, work[W_K4], h, lst, nc, sc)
+        # stages 2-4 (at t + h/2, t + h/2, t + h, each from the one before) in a loop: one call
+        # site, so numba inlines the derivative once rather than three times (a fraction of 1.0
+        # times h is h, bitwise)
+        for k in range(3):
+            c = 1.0 if k == 2 else 0.5
+            axpy(tmp, sf, c * h, Wf[W_K1 + k])
+            deriv_again(t + c * h, T, S, work[W_K2 + k], h, lst, nc, sc)
         rk4_combine(nf, sf, h, Wf[W_K1], Wf[W_K2], Wf[W_K3], Wf[W_K4])
     elif METHOD == M_VERLET:
         verlet(t, h, True, S, N, S, work, lst, nc, sc)
     elif METHOD == M_YOSHIDA4:
         # Yoshida's triple jump: Verlet steps of w1 h, w0 h, w1 h (w0 < 0) through two
-        # intermediate states; the contacts are those listed at the step's start
+        # intermediate states; the contacts are those listed at the step's start. The three
+        # steps run from one call site, so numba inlines the Verlet step once
         A = work[W_K3]
         B = work[W_K4]
-        verlet(t, YOSHIDA_W1 * h, True, S, A, S, work, lst, nc, sc)
-        verlet(t + YOSHIDA_W1 * h, YOSHIDA_W0 * h, False, A, B, S, work, lst, nc, sc)
-        verlet(t + (YOSHIDA_W1 + YOSHIDA_W0) * h, YOSHIDA_W1 * h, False, B, N, S, work, lst, nc,
-               sc)
+        for k in range(3):
+            start = S if k == 0 else (A if k == 1 else B)
+            end = A if k == 0 else (B if k == 1 else N)
+            tk = t if k == 0 else (t + YOSHIDA_W1 * h if k == 1 else
+                                   t + (YOSHIDA_W1 + YOSHIDA_W0) * h)
+            w = YOSHIDA_W0 if k == 1 else YOSHIDA_W1
+            verlet(tk, w * h, k == 0, start, end, S, work, lst, nc, sc)
     elif METHOD == M_BLANES_MOAN4:
         # kicks v += b h a(x, v) and drifts x += a h v in place on N, one loop (one compiled
         # copy of the derivative); a force that depends on v sees the velocity of the moment
