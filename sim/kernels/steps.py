@@ -316,13 +316,12 @@ def step(t, h, S, N, sf, nf, Wf, sc, local):
         T = work[W_TMP]
         tmp = Wf[W_TMP]
         deriv(t, S, S, K1, h, lst, nc, sc)
-        # stages 2-4 (at t + h/2, t + h/2, t + h, each from the one before) in a loop: one call
-        # site, so numba inlines the derivative once rather than three times (a fraction of 1.0
-        # times h is h, bitwise)
-        for k in range(3):
-            c = 1.0 if k == 2 else 0.5
-            axpy(tmp, sf, c * h, Wf[W_K1 + k])
-            deriv_again(t + c * h, T, S, work[W_K2 + k], h, lst, nc, sc)
+        axpy(tmp, sf, 0.5 * h, Wf[W_K1])
+        deriv_again(t + 0.5 * h, T, S, work[W_K2], h, lst, nc, sc)
+        axpy(tmp, sf, 0.5 * h, Wf[W_K2])
+        deriv_again(t + 0.5 * h, T, S, work[W_K3], h, lst, nc, sc)
+        axpy(tmp, sf, h, Wf[W_K3])
+        deriv_again(t + h, T, S, work[W_K4], h, lst, nc, sc)
         rk4_combine(nf, sf, h, Wf[W_K1], Wf[W_K2], Wf[W_K3], Wf[W_K4])
     elif METHOD == M_VERLET:
         verlet(t, h, True, S, N, S, work, lst, nc, sc)
