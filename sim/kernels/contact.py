@@ -6,9 +6,44 @@ particles and planes through their named views (``Particles``, ``Planes`` of
 """
 
 import math
+from typing import NamedTuple
 
 from .jit import inline_kernel, kernel
 from .record import particles_of, planes_of
+
+
+class PlaneParams(NamedTuple):
+    """One plane's numbers as scalars, read before a loop over the particles: read from the
+    ``Planes`` arrays inside it, they are loaded again for every particle (a store to a
+    particle's state or force might alias them, as far as the compiler knows)."""
+
+    point: tuple  # (3,) floats, m
+    normal: tuple  # (3,) floats, unit
+    restitution: float
+    friction: float
+    eps: float
+    rest_speed: float
+
+
+@inline_kernel
+def plane_params(planes, p):
+    """Plane p of the ``Planes`` views as ``PlaneParams``."""
+    return PlaneParams((planes.point[p, 0], planes.point[p, 1], planes.point[p, 2]),
+                       (planes.normal[p, 0], planes.normal[p, 1], planes.normal[p, 2]),
+                       planes.restitution[p], planes.friction[p], planes.eps[p],
+                       planes.rest_speed[p])
+
+
+@inline_kernel
+def _dist_vn_at(Y, i, pl, d):
+    """``_dist_vn`` for the plane ``pl`` (``PlaneParams``)."""
+    dist = 0.0
+    vn = 0.0
+    for a in range(d):
+        na = pl.normal[a]
+        dist += (Y[i, 0, a] - pl.point[a]) * na
+        vn += Y[i, 1, a] * na
+    return dist, vn
 
 STICK_FRACTION = 1e-3  # a contact slides when |v_t| > STICK_FRACTION * rest speed
 
@@ -39,45 +74,76 @@ def contact_force(particles, Y, Yc, planes, h, f, i, d):
     """
     if particles.inv_mass[i] == 0.0:
         return
-    normal = planes.normal
-    for p in range(normal.shape[0]):
-        vrest = planes.rest_speed[p]
-        dist, vn = _dist_vn(Yc, i, planes, p, d)
-        if abs(dist) >= planes.eps[p] or abs(vn) >= vrest:
-            continue
-        vn = 0.0
+    for p in range(planes.eps.shape[0]):
+        contact_at(particles, Y, Yc, plane_params(planes, p), h, f, i, d)
+
+
+@inline_kernel
+def contact_at(particles, Y, Yc, pl, h, f, i, d):
+    """``contact_force`` for the one plane ``pl`` (``PlaneParams``) and a free particle i."""
+    normal = pl.normal
+    vrest = pl.rest_speed
+    dist, vn = _dist_vn_at(Yc, i, pl, d)
+    if abs(dist) >= pl.eps or abs(vn) >= vrest:
+        return
+    vn = 0.0
+    for a in range(d):
+        vn += Y[i, 1, a] * normal[a]
+    fn = 0.0
+    for a in range(d):
+        fn += f[i, a] * normal[a]
+    if fn >= 0.0:
+        return
+    for a in range(d):
+        f[i, a] -= fn * normal[a]
+    kf = pl.friction
+    if kf == 0.0:
+        return
+    fmax = -kf * fn
+    vt2 = 0.0
+    for a in range(d):
+        vta = Y[i, 1, a] - vn * normal[a]
+        vt2 += vta * vta
+    vt = math.sqrt(vt2)
+    if vt > STICK_FRACTION * vrest:
+        mag = fmax
+        if h > 0.0:
+            mag = min(fmax, particles.mass[i] * vt / h)
         for a in range(d):
-            vn += Y[i, 1, a] * normal[p, a]
-        fn = 0.0
+            f[i, a] -= mag * (Y[i, 1, a] - vn * normal[a]) / vt
+    else:
+        ft2 = 0.0
         for a in range(d):
-            fn += f[i, a] * normal[p, a]
-        if fn >= 0.0:
-            continue
+            ft2 += f[i, a] * f[i, a]
+        ft = math.sqrt(ft2)
+        scale = 1.0 if ft <= fmax else fmax / ft
         for a in range(d):
-            f[i, a] -= fn * normal[p, a]
-        kf = planes.friction[p]
-        if kf == 0.0:
-            continue
-        fmax = -kf * fn
-        vt2 = 0.0
-        for a in range(d):
-            vta = Y[i, 1, a] - vn * normal[p, a]
-            vt2 += vta * vta
-        vt = math.sqrt(vt2)
-        if vt > STICK_FRACTION * vrest:
-            mag = fmax
-            if h > 0.0:
-                mag = min(fmax, particles.mass[i] * vt / h)
-            for a in range(d):
-                f[i, a] -= mag * (Y[i, 1, a] - vn * normal[p, a]) / vt
-        else:
-            ft2 = 0.0
-            for a in range(d):
-                ft2 += f[i, a] * f[i, a]
-            ft = math.sqrt(ft2)
-            scale = 1.0 if ft <= fmax else fmax / ft
-            for a in range(d):
-                f[i, a] -= scale * f[i, a]
+            f[i, a] -= scale * f[i, a]
+
+
+@inline_kernel
+def add_contact_forces(particles, Y, Yc, planes, h, f, d):
+    """``contact_force`` for every particle, plane by plane: each plane's numbers are read once
+    per pass, not once per particle (loaded inside the particle loop, they were 20-23% of a
+    symplectic Euler step of a 1,024-particle chain with a floor). A particle meets the planes
+    in their order either way, and its forces are its own, so the result is bitwise that of
+    ``contact_force`` particle by particle."""
+    for p in range(planes.eps.shape[0]):
+        pl = plane_params(planes, p)
+        for i in range(Y.shape[0]):
+            if particles.inv_mass[i] != 0.0:
+                contact_at(particles, Y, Yc, pl, h, f, i, d)
+
+
+@inline_kernel
+def add_listed_contact_forces(particles, Y, Yc, planes, h, f, lst, nc, d):
+    """``add_contact_forces`` for the ``nc`` particles listed in ``lst`` only."""
+    for p in range(planes.eps.shape[0]):
+        pl = plane_params(planes, p)
+        for k in range(nc):
+            i = int(lst[k])
+            if particles.inv_mass[i] != 0.0:
+                contact_at(particles, Y, Yc, pl, h, f, i, d)
 
 
 @inline_kernel
@@ -108,8 +174,11 @@ def collide_2d(pp, Y, Y0, planes, f, h):
     derivative evaluation (see ``collide_particle``); ``pp`` and ``planes`` packed."""
     particles = particles_of(pp)
     named = planes_of(planes)
-    for i in range(Y.shape[0]):
-        collide_particle(particles, Y, Y0, named, f, h, i, 2)
+    for p in range(named.eps.shape[0]):  # plane by plane, as ``add_contact_forces``
+        pl = plane_params(named, p)
+        for i in range(Y.shape[0]):
+            if particles.inv_mass[i] != 0.0:
+                collide_at(particles, Y, Y0, pl, f, h, i, 2)
 
 
 @kernel
@@ -117,8 +186,11 @@ def collide_3d(pp, Y, Y0, planes, f, h):
     """``collide_2d`` for a 3-D scene."""
     particles = particles_of(pp)
     named = planes_of(planes)
-    for i in range(Y.shape[0]):
-        collide_particle(particles, Y, Y0, named, f, h, i, 3)
+    for p in range(named.eps.shape[0]):  # plane by plane, as ``add_contact_forces``
+        pl = plane_params(named, p)
+        for i in range(Y.shape[0]):
+            if particles.inv_mass[i] != 0.0:
+                collide_at(particles, Y, Y0, pl, f, h, i, 3)
 
 
 @inline_kernel
@@ -145,46 +217,52 @@ def collide_particle(particles, Y, Y0, planes, f, h, i, d):
     """
     if particles.inv_mass[i] == 0.0:
         return
-    normal = planes.normal
-    for p in range(normal.shape[0]):
-        eps = planes.eps[p]
-        vrest = planes.rest_speed[p]
-        kr = planes.restitution[p]
-        kf = planes.friction[p]
-        dist, vn = _dist_vn(Y, i, planes, p, d)
-        if dist >= eps:
-            continue
-        if vn < 0.0:
-            an = 0.0  # normal acceleration from the forces
-            for a in range(d):
-                an += f[i, a] * normal[p, a]
-            an *= particles.inv_mass[i]
-            vin2 = vn * vn
-            if dist < 0.0:
-                vin2 = max(0.0, vin2 - 2.0 * an * dist)
-            vnew = kr * math.sqrt(vin2)
-            if vnew < vrest + 2.0 * max(0.0, -an) * h:
-                vnew = 0.0
-            for a in range(d):
-                na = normal[p, a]
-                Y[i, 0, a] -= dist * na
-                Y[i, 1, a] += (vnew - vn) * na
-            vn = vnew
-        elif dist < 0.0:
-            for a in range(d):
-                Y[i, 0, a] -= dist * normal[p, a]
-        if kf == 0.0 or abs(vn) >= vrest:
-            continue
-        dist0, vn0 = _dist_vn(Y0, i, planes, p, d)
-        if abs(dist0) >= eps:
-            continue
-        dot = 0.0
-        vt2 = 0.0
+    for p in range(planes.eps.shape[0]):
+        collide_at(particles, Y, Y0, plane_params(planes, p), f, h, i, d)
+
+
+@inline_kernel
+def collide_at(particles, Y, Y0, pl, f, h, i, d):
+    """``collide_particle`` for the one plane ``pl`` (``PlaneParams``) and a free particle i."""
+    normal = pl.normal
+    eps = pl.eps
+    vrest = pl.rest_speed
+    kr = pl.restitution
+    kf = pl.friction
+    dist, vn = _dist_vn_at(Y, i, pl, d)
+    if dist >= eps:
+        return
+    if vn < 0.0:
+        an = 0.0  # normal acceleration from the forces
         for a in range(d):
-            na = normal[p, a]
-            vta = Y[i, 1, a] - vn * na
-            dot += vta * (Y0[i, 1, a] - vn0 * na)
-            vt2 += vta * vta
-        if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
-            for a in range(d):
-                Y[i, 1, a] = vn * normal[p, a]
+            an += f[i, a] * normal[a]
+        an *= particles.inv_mass[i]
+        vin2 = vn * vn
+        if dist < 0.0:
+            vin2 = max(0.0, vin2 - 2.0 * an * dist)
+        vnew = kr * math.sqrt(vin2)
+        if vnew < vrest + 2.0 * max(0.0, -an) * h:
+            vnew = 0.0
+        for a in range(d):
+            na = normal[a]
+            Y[i, 0, a] -= dist * na
+            Y[i, 1, a] += (vnew - vn) * na
+        vn = vnew
+    elif dist < 0.0:
+        for a in range(d):
+            Y[i, 0, a] -= dist * normal[a]
+    if kf == 0.0 or abs(vn) >= vrest:
+        return
+    dist0, vn0 = _dist_vn_at(Y0, i, pl, d)
+    if abs(dist0) >= eps:
+        return
+    dot = 0.0
+    vt2 = 0.0
+    for a in range(d):
+        na = normal[a]
+        vta = Y[i, 1, a] - vn * na
+        dot += vta * (Y0[i, 1, a] - vn0 * na)
+        vt2 += vta * vta
+    if dot < 0.0 or vt2 < (4.0 * STICK_FRACTION * vrest) ** 2:
+        for a in range(d):
+            Y[i, 1, a] = vn * normal[a]

@@ -21,7 +21,7 @@ integrators that call it (:mod:`sim.kernels.steps`) share one copy.
 
 import numpy as np
 
-from .contact import contact_force, list_contacts
+from .contact import add_contact_forces, add_listed_contact_forces, list_contacts
 from .field import call_field
 from .forces import (
     add_spring,
@@ -95,13 +95,9 @@ def deriv(t, Y, Yc, D, h, lst, nc, sc):
     particle_forces_by_row(particles, sc.g, sc.flags, sc.ctrl, Y, f, DIM)
     coupled_forces(t, Y, sc, f)
     if LISTED:
-        for k in range(nc):
-            contact_force(particles, Y, Yc, planes, h, f, int(lst[k]), DIM)
+        add_listed_contact_forces(particles, Y, Yc, planes, h, f, lst, nc, DIM)
     elif PLANES:
-        for i in range(Y.shape[0]):
-            contact_force(particles, Y, Yc, planes, h, f, i, DIM)
-            gather_particle(particles, Y, f, D, i, DIM)
-        return
+        add_contact_forces(particles, Y, Yc, planes, h, f, DIM)
     for i in range(Y.shape[0]):
         gather_particle(particles, Y, f, D, i, DIM)
 
