@@ -193,6 +193,7 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._pos_idx = np.ascontiguousarray(pos_idx, dtype=np.int64)
         self._vel_idx = np.ascontiguousarray(vel_idx, dtype=np.int64)
         self._track = int(track)
+        self._target_bound = float(pos_bound)  # m: the observation's bound on the target
         d = system.dim
         n_act = self._act_rows.shape[0]
         lo = np.concatenate([np.full(d * len(pos_idx), -pos_bound),
@@ -276,7 +277,12 @@ class ParticleEnv(gym.Env[np.ndarray, np.ndarray]):
         for key, value in options.items():
             name = f"options[{key!r}]"
             if key == "target":
-                out[key] = ck.as_array(name, value, (self.system.dim,))
+                target = ck.as_array(name, value, (self.system.dim,))
+                bound = self._target_bound
+                if np.abs(target).max() > bound:  # observed clipped, rewarded far away
+                    raise ValueError(f"{name} must lie within [-{bound:g}, {bound:g}] m in each "
+                                     f"coordinate (the observation's bounds), got {value!r}")
+                out[key] = target
             else:
                 out[key] = self.option_checks[key](name, value)
         return out

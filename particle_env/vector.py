@@ -106,16 +106,22 @@ class ParticleVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every copy; copy i's stream is seeded ``seed + i`` (or ``seed[i]``)."""
         opts = self.proto.check_options(options)  # first: a refused option changes nothing
-        super().reset(seed=seed if isinstance(seed, int) else None)
         N = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * N
-        elif isinstance(seed, (int, np.integer)):
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(N)]
         else:
-            seeds = list(seed)
-            if len(seeds) != N:
-                raise ValueError(f"seed must be an int or a list of {N} seeds, got {seed!r}")
+            if not isinstance(seed, (list, tuple, np.ndarray)) or len(seed) != N or any(
+                    not (s is None or isinstance(s, (int, np.integer)))
+                    or isinstance(s, bool) for s in seed):
+                raise ValueError(f"seed must be None, an int or a list of {N} ints (or None), "
+                                 f"got {seed!r}")
+            seeds = [None if s is None else int(s) for s in seed]
+        if any(s is not None and s < 0 for s in seeds):
+            raise ValueError(f"seed must be >= 0 (copy i takes seed + i), got {seed!r}")
+        super().reset(seed=int(seed) if seeds[0] is not None and not isinstance(
+            seed, (list, tuple, np.ndarray)) else None)
         if self._rngs is None:
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         else:

@@ -405,13 +405,17 @@ class ForceField(Force):
     """
 
     def __init__(self, fn: FieldFunction) -> None:
+        import inspect
+
         from numba import carray, cfunc, njit
+        from numba.core.errors import NumbaError
         from numba.core.registry import CPUDispatcher
 
         from .kernels.field import C_SIGNATURE
 
-        if not callable(fn):
-            raise ValueError(f"fn must be a function fn(t, x, v, f), got {fn!r}")
+        if not (inspect.isfunction(fn) or isinstance(fn, CPUDispatcher)):
+            raise ValueError(f"fn must be a Python function fn(t, x, v, f) (or an @numba.njit "
+                             f"one), got {fn!r}")
         user = fn if isinstance(fn, CPUDispatcher) else njit(fn)
         self.raised = np.zeros(1, dtype=np.int64)  # set to 1 by the callback when fn raised
         flag_address = self.raised.ctypes.data
@@ -428,7 +432,15 @@ class ForceField(Force):
 
         self.fn = fn
         self.user = user
-        self.cfunc = cfunc(C_SIGNATURE)(trampoline)
+        try:
+            self.cfunc = cfunc(C_SIGNATURE)(trampoline)
+        except NumbaError as exc:  # the user's code, not the simulator's: say so, briefly
+            lines = [ln for ln in str(exc).splitlines() if ln.strip()]
+            why = next((ln for ln in lines if not ln.startswith("Failed in")), str(exc))
+            raise ValueError(
+                f"fn must be a function fn(t, x, v, f) that numba compiles in nopython mode "
+                f"(t a float in s; x, v, f (n, d) float64 arrays, forces added into f); "
+                f"compiling {getattr(fn, '__name__', fn)!r} failed: {why.strip()}") from exc
         self.address = int(self.cfunc.address)
 
     def __reduce__(self) -> tuple[type[ForceField], tuple[FieldFunction]]:

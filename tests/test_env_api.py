@@ -183,6 +183,26 @@ def test_reset_options_and_domain_randomisation() -> None:
     assert env.unwrapped._batch.sp_par[0, 0, 0] == 250.0
     with pytest.raises(ValueError, match="unknown reset options"):
         env.reset(options={"gravity": 1.0})
+    # a target the observation would show clipped (its bound is 10 m) is refused, not rewarded
+    before = env.unwrapped.target.copy()
+    with pytest.raises(ValueError, match=r"options\['target'\] must lie within \[-10, 10\] m"):
+        env.reset(options={"target": [50.0, 0.0]})
+    np.testing.assert_array_equal(env.unwrapped.target, before)  # a refused reset changes nothing
+    venv = gym.make_vec("particle_env/ChainReach-v0", num_envs=2,
+                        vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match=r"options\['target'\]"):
+        venv.reset(options={"target": [1e200, 0.0]})
+
+
+@pytest.mark.parametrize("seed", [1.5, True, "ab", [1], [1, 2.0], -1, [0, -2]])
+def test_vector_env_refuses_bad_seeds(seed: object) -> None:
+    venv = gym.make_vec("particle_env/ParticleReach-v0", num_envs=2,
+                        vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match=r"\bseed\b.*(list of 2 ints|>= 0)"):
+        venv.reset(seed=seed)  # type: ignore[arg-type]
+    obs, _ = venv.reset(seed=[None, 3])
+    again, _ = venv.reset(seed=(4, 3))
+    np.testing.assert_array_equal(obs[1], again[1])  # copy 1 seeded 3 both times
 
 
 def test_success_terminates() -> None:

@@ -24,6 +24,14 @@ def two(d: int = 2) -> sim.ParticleSystem:
     return sim.ParticleSystem(x)
 
 
+def _field_two_args(t, x):  # a user field with the wrong signature
+    pass
+
+
+def _field_bad_body(t, x, v, f):  # a user field whose body numba cannot type
+    f[0, 0] += x.no_such_attribute
+
+
 BAD_CONSTRUCTION: dict[str, tuple[Callable[[], object], str]] = {
     # ParticleSystem
     "x_1d": (lambda: sim.ParticleSystem([1.0, 2.0]), r"\bx\b"),
@@ -76,6 +84,11 @@ BAD_CONSTRUCTION: dict[str, tuple[Callable[[], object], str]] = {
     "tornado_2d": (lambda: two().add(sim.Tornado((0.0, 0.0))), r"Tornado"),
     "tornado_pull_nan": (lambda: sim.Tornado((0.0, 0.0, 0.0), pull=NAN), r"\bpull\b"),
     "field_not_callable": (lambda: sim.ForceField(3.0), r"\bfn\b"),  # type: ignore[arg-type]
+    "field_builtin": (lambda: sim.ForceField(print), r"\bfn\b"),  # type: ignore[arg-type]
+    "field_ufunc": (lambda: sim.ForceField(np.sin), r"\bfn\b"),  # type: ignore[arg-type]
+    # numba's TypingError, caught and said plainly: the signature, then the body
+    "field_arity": (lambda: sim.ForceField(_field_two_args), r"\bfn\b.*_field_two_args"),
+    "field_body": (lambda: sim.ForceField(_field_bad_body), r"\bfn\b.*Unknown attribute"),
     "add_junk": (lambda: two().add("gravity"), r"\badd\b"),  # type: ignore[arg-type]
     # planes
     "restitution_high": (lambda: sim.Plane((0.0, 0.0), (0.0, 1.0), restitution=1.5),
