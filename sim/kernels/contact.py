@@ -2,7 +2,10 @@
 
 A plane is a point P and a unit normal N; the free side is (x - P) . N > 0. The kernels read the
 particles and planes through their named views (``Particles``, ``Planes`` of
-:mod:`sim.kernels.record`): ``particles`` and ``planes`` below.
+:mod:`sim.kernels.record`): ``particles`` and ``planes`` below. The passes over many particles
+(``add_contact_forces``, the collision kernels) go plane by plane, the plane's numbers taken
+into scalars (``PlaneParams``) before the particle loop; the laws for one particle and one
+plane are ``contact_at`` and ``collide_at``.
 """
 
 import math
@@ -10,6 +13,8 @@ from typing import NamedTuple
 
 from .jit import inline_kernel, kernel
 from .record import particles_of, planes_of
+
+STICK_FRACTION = 1e-3  # a contact slides when |v_t| > STICK_FRACTION * rest speed
 
 
 class PlaneParams(NamedTuple):
@@ -44,8 +49,6 @@ def _dist_vn_at(Y, i, pl, d):
         dist += (Y[i, 0, a] - pl.point[a]) * na
         vn += Y[i, 1, a] * na
     return dist, vn
-
-STICK_FRACTION = 1e-3  # a contact slides when |v_t| > STICK_FRACTION * rest speed
 
 
 @inline_kernel
