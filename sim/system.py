@@ -265,8 +265,8 @@ class ParticleSystem:
         self.n = n
         self.dim = d
         self.state_dim = 2 * n * d
-        self.t = ck.real("t", t)
-        self.max_abs = ck.positive("max_abs", max_abs)
+        self._t = ck.real("t", t)
+        self._max_abs = ck.positive("max_abs", max_abs)
         # one zeroed allocation for the state and the control force, and for a small system
         # the first packed scene's arrays too (for a large one they are allocated when packed,
         # as a later packing allocates them anew)
@@ -378,6 +378,25 @@ class ParticleSystem:
         return self._Y
 
     # -- state -----------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """The time (s): advanced by ``step`` and ``run``; set it to any finite float."""
+        return self._t
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self._t = ck.real("t", value)
+
+    @property
+    def max_abs(self) -> float:
+        """The divergence bound: a run stops with ``DivergenceError`` when a coordinate or
+        velocity exceeds it in magnitude (a float > 0)."""
+        return self._max_abs
+
+    @max_abs.setter
+    def max_abs(self, value: float) -> None:
+        self._max_abs = ck.positive("max_abs", value)
+
     @property
     def x(self) -> np.ndarray:
         """Positions (m), a read-only ``(n, d)`` view; assign ``ps.x = ...`` to change them."""
@@ -605,7 +624,7 @@ class ParticleSystem:
         rest = t_end - self.t
         if rest > 1e-9 * h:
             self._advance(rest, 1, code, method)
-        self.t = t_end
+        self._t = t_end
 
     def _substeps(self, dt: float, method: str, substeps: int | str) -> int:
         if isinstance(substeps, str) and substeps == "auto":
@@ -641,15 +660,15 @@ class ParticleSystem:
                 scene = self.packed()
                 blocked = scene.field == 0 and scene.vort.shape[0] == 0
                 self._schedule = stage_schedule(scene.n, scene.sp_ij, blocked)
-            status, done = module.advance_streamed(self._Y, self.t, dt, nsteps, self.max_abs,
-                                                   self._schedule, *self._args)
+            status, done = module.advance_streamed(self._Y, self._t, dt, nsteps,
+                                                   self._max_abs, self._schedule, *self._args)
         else:
             ints = self._ints
             ints[2] = 0  # no chunk taken yet
-            self._ts[0] = self.t
-            module.advance_batch(*self._one, dt, nsteps, self.max_abs, *self._one_scene)
+            self._ts[0] = self._t
+            module.advance_batch(*self._one, dt, nsteps, self._max_abs, *self._one_scene)
             status, done = self._status_done.tolist()
-        self.t += done * dt
+        self._t += done * dt
         if self._field is not None:
             self._check_field(self.t, self._Y, dt)
         if status:
@@ -688,9 +707,9 @@ class ParticleSystem:
         if stages is None:  # the method's stage scratch, made on its first use
             stages = self._stages[code] = aligned.zeros((module.STAGE_ROWS, self.n, 2, self.dim))
         status, t, h_next = module.advance_adaptive(
-            self._Y, self.t, t_end, h, dt, rtol, atol, self.max_abs, stats, int(max_steps),
+            self._Y, self._t, t_end, h, dt, rtol, atol, self._max_abs, stats, int(max_steps),
             stages, *self._args)
-        self.t = t
+        self._t = t
         self._h_adaptive = h_next if status == 0 else 0.0  # after a failure: start afresh
         self.last_run_stats = {"accepted": int(stats[0]), "rejected": int(stats[1]),
                                "nfev": int(stats[2])}
@@ -750,6 +769,9 @@ class ParticleSystem:
         return state
 
     def __setstate__(self, state: dict[str, object]) -> None:
+        for name in ("t", "max_abs"):  # pickled as plain attributes before they were checked
+            if name in state:
+                state["_" + name] = state.pop(name)
         self.__dict__.update(state)
         self._y = aligned.copy(self._y)
         self._control = aligned.copy(self._control)

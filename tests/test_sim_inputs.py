@@ -120,6 +120,22 @@ def test_bad_construction_raises_value_error_naming_parameter_and_range(case: st
     assert re.search(r"\bmust\b", str(err.value)), f"no allowed range in {err.value}"
 
 
+@pytest.mark.parametrize(("name", "value"), [("t", NAN), ("t", INF), ("t", "1"), ("t", None),
+                                           ("max_abs", None), ("max_abs", "x"),
+                                           ("max_abs", 0.0), ("max_abs", NAN), ("max_abs", [1.0])])
+def test_time_and_divergence_bound_are_checked_where_set(name: str, value: object) -> None:
+    """``ps.t`` and ``ps.max_abs`` are public attributes: a bad value is refused when set, not
+    met later by a kernel as a numba TypingError or a silent NaN time."""
+    ps = two()
+    before = getattr(ps, name)
+    with pytest.raises(ValueError, match=rf"\b{name}\b must"):
+        setattr(ps, name, value)
+    assert getattr(ps, name) == before
+    ps.t, ps.max_abs = 2, 1e3  # an int time is taken as a float
+    ps.step(0.5, "rk4")
+    assert ps.t == 2.5 and isinstance(ps.t, float) and ps.max_abs == 1e3
+
+
 @pytest.mark.parametrize("dt", [0.0, -0.01, NAN, INF, -INF])
 @pytest.mark.parametrize("call", ["step", "run"])
 def test_bad_dt(dt: float, call: str) -> None:
