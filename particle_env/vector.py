@@ -120,8 +120,7 @@ class ParticleVectorEnv(VectorEnv):
             seeds = [None if s is None else int(s) for s in seed]
         if any(s is not None and s < 0 for s in seeds):
             raise ValueError(f"seed must be >= 0 (copy i takes seed + i), got {seed!r}")
-        super().reset(seed=int(seed) if seeds[0] is not None and not isinstance(
-            seed, (list, tuple, np.ndarray)) else None)
+        super().reset(seed=int(seed) if isinstance(seed, (int, np.integer)) else None)
         if self._rngs is None:
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         else:
