@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import statistics
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -46,10 +45,11 @@ import numpy as np
 from numba import njit
 
 import sim
-from sim.batch import BatchSystem
+from sim import BatchSystem
 from sim.bench.timing import interleaved
 
 from . import cloth as cl
+from .bench import rate_timer, reacher_timers
 
 REACHER_RATE = 26_000.0  # sync Reacher-v5 N = 64 env-steps/s here, when MuJoCo is missing
 RTOLS = (1e-10, 1e-6, 1e-3)  # CG tolerances of the hand-written backward Euler
@@ -303,16 +303,11 @@ def fold_states(seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     return states
 
 
-def _sweep_timer(fn: Callable[[int], object], count: int) -> Callable[[], float]:
-    """A timer of one sweep: ``fn(k)`` for every k < ``count``; returns the mean (us)."""
-
-    def timed() -> float:
-        t = time.perf_counter()
-        for k in range(count):
-            fn(k)
-        return (time.perf_counter() - t) / count * 1e6
-
-    return timed
+def _us_timer(fn: Callable[[int], object], count: int) -> Callable[[], float]:
+    """A timer of one sweep, ``fn(k)`` for every k < ``count``: the mean us per call
+    (``particle_env.bench.rate_timer``'s calls per second, inverted)."""
+    timed = rate_timer(fn, count, 1)
+    return lambda: 1e6 / timed()
 
 
 def report(repeats: int = 5) -> list[tuple[str, str, str]]:
@@ -322,6 +317,7 @@ def report(repeats: int = 5) -> list[tuple[str, str, str]]:
     ps = cl.cloth_system()
     states = fold_states()
     count = len(states)
+    inv_masses = [np.where(np.isinf(m), 0.0, 1.0 / m) for _, m in states]  # outside the timing
     hand = HandWritten(Cloth.of(ps))
     batch = BatchSystem(ps, 1, num_threads=1)
     iters: dict[float, list[int]] = {rtol: [] for rtol in RTOLS}
@@ -336,9 +332,9 @@ def report(repeats: int = 5) -> list[tuple[str, str, str]]:
 
     def handwritten(method: str, sub: int, rtol: float) -> Callable[[int], object]:
         def run(k: int) -> None:
-            Y, m = states[k]
-            inv = np.where(np.isinf(m), 0.0, 1.0 / m)
-            it = hand.step(method, Y[:, 0].copy(), Y[:, 1].copy(), inv, dt / sub, sub, rtol)
+            Y = states[k][0]
+            it = hand.step(method, Y[:, 0].copy(), Y[:, 1].copy(), inv_masses[k], dt / sub, sub,
+                           rtol)
             if method == "implicit_euler":
                 iters[rtol].append(it)
         return run
@@ -348,19 +344,17 @@ def report(repeats: int = 5) -> list[tuple[str, str, str]]:
     notes: dict[str, str] = {}
     for method, sub in (("implicit_euler", substeps), ("symplectic_euler", 40)):
         key = f"simulator {method}, {sub} x {ms / sub:g} ms"
-        timers[key] = _sweep_timer(project(method, sub), count)
+        timers[key] = _us_timer(project(method, sub), count)
         notes[key] = "the whole step: forces, floor contact, collisions, checks"
     for rtol in RTOLS:
         key = f"hand-written backward Euler, {substeps} x {ms / substeps:g} ms, CG rtol {rtol:g}"
-        timers[key] = _sweep_timer(handwritten("implicit_euler", substeps, rtol), count)
+        timers[key] = _us_timer(handwritten("implicit_euler", substeps, rtol), count)
     for sub in SE_SUBSTEPS:
         key = f"hand-written symplectic Euler, {sub} x {ms / sub:.2f} ms"
-        timers[key] = _sweep_timer(handwritten("symplectic_euler", sub, 0.0), count)
+        timers[key] = _us_timer(handwritten("symplectic_euler", sub, 0.0), count)
         notes[key] = "forces and the kick-drift only (no contact)"
     reacher = None
     if importlib.util.find_spec("mujoco") is not None:
-        from .bench import reacher_timers
-
         found = reacher_timers(10, 100)
         assert found is not None
         reacher = found[1]

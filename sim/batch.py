@@ -222,7 +222,7 @@ class BatchSystem:
         self.Y[b, :, 1] = v_arr
         self.t[b] = t
         if self._owner is not None:
-            self._owner.t = t
+            self._owner._t = t  # taken above
 
     def set_mass(self, b: ArrayLike, indices: ArrayLike, m: ArrayLike) -> None:
         """``ParticleSystem.set_mass`` per copy: the masses (kg) of particles ``indices`` of
@@ -401,7 +401,7 @@ class BatchSystem:
         """After an advance: the owner's time, a user field's error; returns ``bad``."""
         owner = self._owner
         if owner is not None:
-            owner.t = float(self.t[0])
+            owner._t = float(self.t[0])  # the kernels' own time: no check per step
         if self._field is not None and self._field.raised[0]:
             b = int(np.argmax(self._status != 0))
             err = self._field.take_error(float(self.t[b]), self.Y[b, :, 0], self.Y[b, :, 1])

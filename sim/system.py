@@ -769,9 +769,6 @@ class ParticleSystem:
         return state
 
     def __setstate__(self, state: dict[str, object]) -> None:
-        for name in ("t", "max_abs"):  # pickled as plain attributes before they were checked
-            if name in state:
-                state["_" + name] = state.pop(name)
         self.__dict__.update(state)
         self._y = aligned.copy(self._y)
         self._control = aligned.copy(self._control)

@@ -41,24 +41,13 @@ def plane_params(planes, p):
 
 @inline_kernel
 def _dist_vn_at(Y, i, pl, d):
-    """``_dist_vn`` for the plane ``pl`` (``PlaneParams``)."""
+    """Particle i's signed distance (m) from the plane ``pl`` (``PlaneParams``) and its normal
+    velocity (m/s)."""
     dist = 0.0
     vn = 0.0
     for a in range(d):
         na = pl.normal[a]
         dist += (Y[i, 0, a] - pl.point[a]) * na
-        vn += Y[i, 1, a] * na
-    return dist, vn
-
-
-@inline_kernel
-def _dist_vn(Y, i, planes, p, d):
-    """Particle i's signed distance (m) from plane p and its normal velocity (m/s)."""
-    dist = 0.0
-    vn = 0.0
-    for a in range(d):
-        na = planes.normal[p, a]
-        dist += (Y[i, 0, a] - planes.point[p, a]) * na
         vn += Y[i, 1, a] * na
     return dist, vn
 
@@ -162,8 +151,9 @@ def list_contacts(particles, Yc, planes, out, lo, hi, count, d):
         if particles.inv_mass[i] == 0.0:
             continue
         for p in range(planes.eps.shape[0]):
-            dist, vn = _dist_vn(Yc, i, planes, p, d)
-            if not (abs(dist) >= planes.eps[p] or abs(vn) >= planes.rest_speed[p]):
+            pl = plane_params(planes, p)
+            dist, vn = _dist_vn_at(Yc, i, pl, d)
+            if not (abs(dist) >= pl.eps or abs(vn) >= pl.rest_speed):
                 out[count] = i
                 count += 1
                 break
