@@ -66,7 +66,8 @@ class BatchSystem:
     """``num`` copies of ``template``'s scene, all starting from its state.
 
     :param template: the system whose scene (forces, planes) and state every copy starts from.
-    :param num: number of copies B >= 1.
+    :param num: number of copies B, an integer in [1, 2**31] (``sim.validate.MAX_COPIES``);
+        copies that do not fit in memory raise ``MemoryError`` naming ``num``.
     :param num_threads: threads that step the copies, an integer >= 1 (1: serial), or ``None``
         (the default) for automatic: serial until an advance is measured to cost at least
         ``PARALLEL_MIN_SECONDS``, then as many threads as the process has cores (at most one
@@ -82,44 +83,55 @@ class BatchSystem:
                  num_threads: int | None = None) -> None:
         if not isinstance(template, ParticleSystem):
             raise ValueError(f"template must be a sim.ParticleSystem, got {template!r}")
-        num = ck.integer("num", num, 1)
+        num = ck.integer("num", num, 1, ck.MAX_COPIES)
         num_threads = None if num_threads is None else ck.integer("num_threads", num_threads, 1)
         scene = template.packed()
         field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = template.kernel_args
 
-        def rep(a: np.ndarray) -> np.ndarray:
-            return aligned.copy(np.repeat(a[None], num, axis=0))
+        def rep(a: np.ndarray) -> np.ndarray:  # num copies of a, aligned (one allocation)
+            out = aligned.empty((num, *a.shape), a.dtype)
+            out[...] = a
+            return out
 
         self.template = template
         self.num = num
         self.n = template.n
         self.dim = template.dim
         self.max_abs = template.max_abs
-        self.Y = rep(template.state_view)
-        self.t = np.full(num, template.t)
+        per_copy = [template.state_view, pp, g, ctrl, sp_par, vort, planes, work, fxv]
+        try:
+            self.Y = rep(template.state_view)
+            self.t = np.full(num, template.t)
+            self.pp = rep(pp)
+            self.g = rep(g)
+            self.ctrl = aligned.zeros((num, *ctrl.shape))
+            self.sp_par = rep(sp_par)
+            self.vort = rep(vort)
+            self.planes = rep(planes)
+            self.work = aligned.zeros((num, *work.shape))
+            self.fxv = aligned.zeros((num, *fxv.shape))
+            self._status = np.zeros(num, dtype=np.int64)
+            self._done = np.zeros(num, dtype=np.int64)
+        except (MemoryError, ValueError) as exc:  # NumPy's "Unable to allocate", "too big"
+            size = num * (sum(a.nbytes for a in per_copy) + 24) / 2**30
+            raise MemoryError(f"num = {num} copies of this {self.n}-particle scene need about "
+                              f"{size:.3g} GiB, more than can be allocated here: use fewer "
+                              "copies") from exc
         self.field = int(field)
         self.flags = flags.copy()
         self.sp_ij = sp_ij.copy()
-        self.pp = rep(pp)
-        self.g = rep(g)
-        self.ctrl = aligned.zeros((num, *ctrl.shape))
-        self.sp_par = rep(sp_par)
-        self.vort = rep(vort)
-        self.planes = rep(planes)
-        self.work = aligned.zeros((num, *work.shape))
-        self.fxv = aligned.zeros((num, *fxv.shape))
         self._keep_alive = scene.keep_alive  # a user field's compiled callback
         self._field = template._field
         self._owner: ParticleSystem | None = None
         self._num_threads = num_threads
         self._serial_cost = 0.0  # least seconds per copy-step measured serially (automatic)
-        self._status = np.zeros(num, dtype=np.int64)
-        self._done = np.zeros(num, dtype=np.int64)
         self._bind()
 
     @classmethod
     def over(cls, ps: ParticleSystem) -> BatchSystem:
         """A batch of one copy that *shares* ``ps``'s arrays: advancing it advances ``ps``."""
+        if not isinstance(ps, ParticleSystem):
+            raise ValueError(f"ps must be a sim.ParticleSystem, got {ps!r}")
         self = cls.__new__(cls)
         ps.packed()
         field, pp, g, flags, ctrl, sp_ij, sp_par, vort, planes, work, fxv = ps.kernel_args
@@ -257,7 +269,7 @@ class BatchSystem:
         ``b``. Values a scalar or one per pair."""
         n_springs = self.sp_ij.shape[0]
         if indices is None:
-            copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+            copies = ck.index_array("b", b, (None,), self.num, single=True)
             idx = np.tile(sp.spring_indices(None, n_springs), copies.shape[0])
             bb = np.repeat(copies, n_springs)
         else:
@@ -269,7 +281,7 @@ class BatchSystem:
         """``ParticleSystem.set_vortex`` for copies ``b`` (one index or several): each change
         one value for all of them or one per copy along a leading axis; the parameters not
         given keep each copy's own values."""
-        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        copies = ck.index_array("b", b, (None,), self.num, single=True)
         row, f_idx = sp.vortex_index(list(self.template.forces), k)
         cls = type(self.template.forces[f_idx])
         rows = sp.vortex_columns(self.vort[copies, row], self.dim, cls is Tornado, changes)
@@ -283,7 +295,7 @@ class BatchSystem:
                    friction: ArrayLike | None = None) -> None:
         """``ParticleSystem.set_planes`` for copies ``b`` (one index or several): each value
         a scalar or one per plane index, the same for every copy given."""
-        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        copies = ck.index_array("b", b, (None,), self.num, single=True)
         idx, cols = sp.plane_values(self.template.planes, indices, restitution, friction)
         for col, values in cols.items():
             self.planes[copies[:, None], idx[None, :], col] = values[None, :]
@@ -291,7 +303,7 @@ class BatchSystem:
     def set_drag(self, b: ArrayLike, k: ArrayLike) -> None:
         """``ParticleSystem.set_drag`` for copies ``b``: ``k`` (kg/s) a scalar or one value
         per particle, the same for every copy given."""
-        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        copies = ck.index_array("b", b, (None,), self.num, single=True)
         sp.drag_force(list(self.template.forces))
         self.pp[copies, PP_DRAG] = sp.drag_values(k, self.n)[None, :]
 
@@ -315,7 +327,7 @@ class BatchSystem:
     def set_magnetic_field(self, b: ArrayLike, B: ArrayLike) -> None:
         """``ParticleSystem.set_magnetic_field`` for copies ``b``: ``B`` (T) one field for all
         of them or one per copy (2-D ``(k,)``, 3-D ``(k, 3)``)."""
-        copies = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num)
+        copies = ck.index_array("b", b, (None,), self.num, single=True)
         forces = list(self.template.forces)
         field = forces[sp.magnetic_force(forces)]
         assert isinstance(field, MagneticField)
@@ -327,9 +339,9 @@ class BatchSystem:
                count: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Copy indices paired with item indices (particles, or ``count`` springs): two int64
         arrays of one shape (k,), ``b`` repeated when it is one copy."""
-        idx = ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,),
-                             self.n if count is None else count, copy=False)
-        bb = ck.index_array("b", np.atleast_1d(np.asarray(b)), (None,), self.num, copy=False)
+        idx = ck.index_array("indices", indices, (None,), self.n if count is None else count,
+                             copy=False, single=True)
+        bb = ck.index_array("b", b, (None,), self.num, copy=False, single=True)
         if bb.shape[0] == 1:
             bb = np.repeat(bb, idx.shape[0])
         elif bb.shape != idx.shape:
@@ -343,7 +355,8 @@ class BatchSystem:
         with integrator ``method``.
 
         Returns a ``(B,)`` bool array, True for copies that diverged; those are left at their
-        last finite state and their time counts only the steps completed.
+        last finite state and their time counts only the steps completed. A call whose end time
+        ``t + dt * nsteps`` would overflow float64 for a copy is refused (``ValueError``).
         """
         code = METHOD_CODES.get(method) if isinstance(method, str) else None
         if code is None or method in ADAPTIVE_METHODS:
@@ -358,6 +371,9 @@ class BatchSystem:
         owner = self._owner
         if owner is not None:
             self.t[0] = owner.t
+        span = dt * nsteps
+        if not span < ck.SAFE_SPAN:  # only then can a finite t + span overflow (also inf)
+            ck.end_time("dt", float(np.max(self.t)), span, "dt * nsteps")
         if code == M_YOSHIDA4:
             check_friction(code, self._arrays[8])
         step = self._kernels(code).advance_batch

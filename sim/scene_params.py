@@ -47,7 +47,7 @@ def spring_indices(indices: ArrayLike | None, count: int) -> np.ndarray:
         raise ValueError("the scene has no springs to change (add DampedSprings first)")
     if indices is None:
         return np.arange(count)
-    return ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), count)
+    return ck.index_array("indices", indices, (None,), count, single=True)
 
 
 def spring_values(idx: np.ndarray, ks: ArrayLike | None, kd: ArrayLike | None,
@@ -131,7 +131,8 @@ def _row_value(key: str, value: object, r: int, count: int) -> object:
     has a leading axis of ``count`` entries beyond the parameter's own shape."""
     if count == 1:
         return value
-    arr = np.asarray(value) if not isinstance(value, (int, float)) else None
+    # real and finite, or a ValueError naming the key (ragged lists among them)
+    arr = ck.as_array(key, value) if not isinstance(value, (int, float)) else None
     vector = key in ("center", "axis")
     if arr is not None and arr.ndim == (2 if vector else 1):
         if arr.shape[0] != count:
@@ -159,10 +160,13 @@ def magnetic_rows(field: MagneticField, B: ArrayLike, x: np.ndarray, n: int,
     a copy's reset a third of its time), else ``None``."""
     d = x.shape[1]
     B_arr = ck.as_array("B", B)
-    per_copy = B_arr.ndim == (1 if d == 2 else 2)
-    if per_copy and B_arr.shape[0] != count:
-        raise ValueError(f"B must be one field for every copy or one per copy ({count}), got "
-                         f"shape {B_arr.shape}")
+    one = () if d == 2 else (3,)  # one field's shape: the out-of-plane scalar, a 3-vector
+    per_copy = B_arr.ndim == len(one) + 1
+    if (per_copy and B_arr.shape != (count, *one)) or B_arr.ndim > len(one) + 1:
+        what = "the out-of-plane scalar" if d == 2 else "a 3-vector"
+        raise ValueError(f"B must be one field for every copy or one per copy: in {d}-D "
+                         f"{what} (T) for all, or shape {(count, *one)} with one per copy; "
+                         f"got shape {B_arr.shape}")
     q = ck.per_item("q", field.q, n)
     if keep and (not per_copy or count == 1):
         new = MagneticField(B_arr[0] if per_copy else B_arr, q)
@@ -195,7 +199,7 @@ def plane_values(planes: tuple[Plane, ...], indices: ArrayLike | None,
     if not planes:
         raise ValueError("the scene has no planes to change (add a Plane first)")
     idx = (np.arange(len(planes)) if indices is None else
-           ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), len(planes)))
+           ck.index_array("indices", indices, (None,), len(planes), single=True))
     cols = {}
     if restitution is not None:
         kr = ck.per_item("restitution", restitution, idx.shape[0], what="index")

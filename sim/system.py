@@ -23,6 +23,7 @@ from .errors import DivergenceError
 from .forces import DampedSprings, Force, ForceField, MagneticField, ViscousDrag, Vortex
 from .kernels.fused import stage_schedule, use_streamed
 from .kernels.layout import (
+    LEAST_STEP,
     M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
@@ -125,7 +126,7 @@ def _write_masses(pp: np.ndarray, idx: np.ndarray | tuple[np.ndarray, np.ndarray
 
 def _particle_indices(indices: ArrayLike, n: int) -> np.ndarray:
     """Particle indices ``(k,)`` into ``n`` particles, checked, for use at once (not kept)."""
-    return ck.index_array("indices", np.atleast_1d(np.asarray(indices)), (None,), n, copy=False)
+    return ck.index_array("indices", indices, (None,), n, copy=False, single=True)
 
 
 def _particle_rows(indices: ArrayLike | np.ndarray, x: ArrayLike | None, v: ArrayLike | None,
@@ -190,11 +191,11 @@ def _composed_kernels(code: int, dim: int, n_springs: int, planes: bool, vortice
 
 
 def _is_one(substeps: object) -> bool:
-    """``substeps`` is the integer 1 (the default), not ``True`` or ``1.0``."""
+    """``substeps`` is the integer 1 (the default), not ``True``, ``1.0`` or an array."""
     if type(substeps) is int:  # the common case, without the slower abstract-class checks
         return substeps == 1
-    return substeps == 1 and isinstance(substeps, numbers.Integral) \
-        and not isinstance(substeps, (bool, np.bool_))
+    return isinstance(substeps, numbers.Integral) \
+        and not isinstance(substeps, (bool, np.bool_)) and substeps == 1
 
 
 def _check_method_args(method: str, code: int, substeps: int | str, rtol: float | None,
@@ -229,6 +230,9 @@ def _check_dt(dt: float) -> float:
     if not 0.0 < dt < math.inf:
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
     return dt
+
+
+_INF = math.inf
 
 
 def _step_count(duration: float, h: float) -> int:
@@ -298,7 +302,11 @@ class ParticleSystem:
             if isinstance(item, (Force, Plane)):
                 flat.append(item)
             elif isinstance(item, Iterable):
-                flat.extend(item)
+                try:
+                    flat.extend(item)
+                except TypeError:  # iterable by type, not in fact (a 0-d array)
+                    raise ValueError(f"add's arguments must be Force or Plane objects (or lists "
+                                     f"of planes), got {item!r}") from None
             else:
                 raise ValueError(f"add's arguments must be Force or Plane objects, got {item!r}")
         field = self._field
@@ -584,13 +592,18 @@ class ParticleSystem:
         :param max_steps: most steps an adaptive method may attempt in this call before it
             raises, default 1,000,000; adaptive methods only.
 
-        A parameter the method does not use raises ``ValueError`` rather than being ignored.
+        A parameter the method does not use raises ``ValueError`` rather than being ignored, and
+        so does a ``dt`` whose end time ``t + dt`` overflows float64 or, for an adaptive method,
+        one not above its least step ``1e-14 * max(1, |t|)``.
         """
         dt = _check_dt(dt)
         code = _method_code(method)
         _check_method_args(method, code, substeps, rtol, atol, max_steps)
+        t_end = self._t + dt
+        if t_end == _INF:  # t + dt beyond float64
+            ck.end_time("dt", self._t, dt)
         if code in ADAPTIVE_CODES:
-            self._advance_adaptive(code, method, self.t + dt, dt, rtol, atol, max_steps)
+            self._advance_adaptive(code, method, t_end, dt, rtol, atol, max_steps, ("dt", dt))
         elif _is_one(substeps):
             self._advance(dt, 1, code, method)
         else:
@@ -606,15 +619,19 @@ class ParticleSystem:
         For the adaptive methods (``"rk45"``, ``"dop853"``) ``dt`` is the first and the largest
         step; ``last_run_stats`` then counts
         accepted and rejected steps and derivative evaluations. ``substeps``, ``rtol``,
-        ``atol`` and ``max_steps`` as in ``step``; a run takes at most 2**53 steps.
+        ``atol`` and ``max_steps`` as in ``step``; a run takes at most 2**53 steps. A
+        ``duration`` whose end time ``t + duration`` overflows float64 raises ``ValueError``, as
+        does, for an adaptive method, a first step (``dt``, or ``duration`` if shorter) not above
+        the least step ``1e-14 * max(1, |t|)``.
         """
         dt = _check_dt(dt)
         duration = ck.non_negative("duration", duration, "s")
         code = _method_code(method)
         _check_method_args(method, code, substeps, rtol, atol, max_steps)
-        t_end = self.t + duration
+        t_end = ck.end_time("duration", self._t, duration)
         if code in ADAPTIVE_CODES:
-            self._advance_adaptive(code, method, t_end, dt, rtol, atol, max_steps)
+            self._advance_adaptive(code, method, t_end, dt, rtol, atol, max_steps,
+                                   ("duration", duration))
             return
         k = 1 if _is_one(substeps) else self._substeps(dt, method, substeps)
         h = dt / k
@@ -694,11 +711,15 @@ class ParticleSystem:
             raise err
 
     def _advance_adaptive(self, code: int, method: str, t_end: float, dt: float,
-                          rtol: float | None, atol: float | None, max_steps: int | None) -> None:
+                          rtol: float | None, atol: float | None, max_steps: int | None,
+                          span: tuple[str, float]) -> None:
+        """Advance to ``t_end`` (finite) with the adaptive method ``code``, steps at most
+        ``dt``; ``span`` is the argument that set ``t_end - t``, ``(name, value)``."""
         rtol = 1e-6 if rtol is None else ck.positive("rtol", rtol)
         atol = 1e-9 if atol is None else ck.positive("atol", atol)
         max_steps = 1_000_000 if max_steps is None else ck.integer("max_steps", max_steps, 1,
                                                                     ck.MAX_STEPS)
+        self._check_first_step(method, t_end, dt, span)
         self.packed()
         stats = np.zeros(3, dtype=np.int64)
         h = min(dt, self._h_adaptive) if self._h_adaptive else dt
@@ -730,6 +751,26 @@ class ParticleSystem:
                 t=t, method=method, dt=h_next, bound="step size underflow")
         if status:
             self._diverged(method, h_next)
+
+    def _check_first_step(self, method: str, t_end: float, dt: float,
+                          span: tuple[str, float]) -> None:
+        """Refuse an adaptive advance whose first step (``dt``, or the whole span to ``t_end``
+        when it is shorter; ``span`` names the argument that set it, ``(name, value)``) is below
+        the least step the kernels take at this time: they would stop at once with a step-size
+        underflow that blames a stiff scene for a tiny argument."""
+        t = self._t
+        rest = t_end - t
+        if rest <= 0.0:
+            return
+        least = LEAST_STEP * max(1.0, abs(t))
+        whole = t + dt * (1.0 + 1e-9) >= t_end  # as the kernel: one step to the end
+        first, (name, given) = (rest, span) if whole else (dt, ("dt", dt))
+        if first <= least:
+            raise ValueError(
+                f"{name} must be more than {least:.3g} s for method={method!r} at t = {t:.6g} s "
+                f"(its least step, {LEAST_STEP:g} * max(1, |t|): a shorter one is lost "
+                f"in the round-off of t), got {name} = {given:.3g} s; use a larger {name} or a "
+                "fixed-step method")
 
     def _diverged(self, method: str, dt: float) -> None:
         bound = ""

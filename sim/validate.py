@@ -15,7 +15,7 @@ the array). A fast path only ever accepts, and returns what the general path wou
 that input; anything it does not accept goes the general way, which raises the errors.
 
 - scalars: ``real``, ``positive``, ``non_negative``, ``in_range``, ``in_unit_interval``,
-  ``mass``, ``integer``, ``one_of``;
+  ``mass``, ``integer``, ``one_of``; ``end_time`` (an advance whose end time stays finite);
 - arrays: ``as_array`` (real, finite, a shape), ``per_item`` (a scalar or one per item),
   ``non_negative_array``, ``index_array`` (integer indices in a range), ``vector`` and
   ``unit_vector`` (a direction, normalised without overflow or underflow).
@@ -38,6 +38,20 @@ MAX_STEPS = 2**53
 
 #: the least mass (kg) a particle may have: 1 / m must be finite (about 5.56e-309, subnormal)
 MIN_MASS = float(np.nextafter(1.0 / np.finfo(np.float64).max, np.inf))
+
+#: the most copies a ``BatchSystem`` may hold: copy indices stay int32-sized, and at this many
+#: even a one-particle scene's per-copy arrays (about a kilobyte) would pass two terabytes
+MAX_COPIES = 2**31
+
+#: the most particles an environment's size argument (``n_particles``, ``n_side**2``) may ask
+#: for: the scene, its kernels' scratch and the float32 observations of 2**20 particles take a
+#: few hundred megabytes; far more would exhaust a machine's memory (a NumPy ``MemoryError``
+#: that names no parameter, or the process killed by the OS) instead of raising this error
+MAX_ENV_PARTICLES = 2**20
+
+#: the largest time span (s) that no finite time can overflow: t + span rounds to at most the
+#: largest float64 for any finite t when span < 2**970, half the spacing of floats there
+SAFE_SPAN = 2.0**970
 
 _F64 = np.dtype(np.float64)
 _I64 = np.dtype(np.int64)
@@ -141,12 +155,38 @@ def integer(name: str, x: Any, lo: int | None = None, hi: int | None = None) -> 
         raise ValueError(f"{name} must be {allowed}, got {x!r}")
     xi = int(x)
     if (lo is not None and xi < lo) or (hi is not None and xi > hi):
-        raise ValueError(f"{name} must be {allowed}, got {xi!r}")
+        raise ValueError(f"{name} must be {allowed}, got {_int_text(xi)}")
     return xi
 
 
 def _count(k: int) -> str:
-    return "2**53" if k == MAX_STEPS else str(k)
+    """A bound as a message states it: a large power of two as ``2**p``."""
+    if k >= 2**20 and k & (k - 1) == 0:
+        return f"2**{k.bit_length() - 1}"
+    return str(k)
+
+
+def _int_text(k: int) -> str:
+    """An integer as a message states it: a huge one (10**400) by its size, not its digits."""
+    if abs(k) < 10**30:
+        return repr(k)
+    digits = len(str(abs(k))) if k.bit_length() < 10_000 else round(k.bit_length() * 0.30103) + 1
+    return f"{'-' if k < 0 else ''}an integer of {digits} digits (about 10**{digits - 1})"
+
+
+def end_time(name: str, t: float, span: float, what: str | None = None) -> float:
+    """``t + span`` (s), the end of an advance of ``span`` seconds (>= 0) from the time ``t``,
+    unless it overflows float64; else ``ValueError`` naming ``name``, the argument that sets
+    the span (``what`` says how, ``dt * nsteps`` say; default ``name``). A NaN ``t`` (written
+    into a batch's time in place) is passed through: the kernels report that copy."""
+    end = t + span
+    if end != math.inf and span != math.inf:
+        return end
+    what = name if what is None else what
+    biggest = float(np.finfo(np.float64).max)
+    room = min(biggest, biggest - t)  # (for t < 0 the difference overflows)
+    raise ValueError(f"{what} must be at most {room:.6g} s from t = {t:.6g} s, so that the end "
+                     f"time t + {what} stays finite in float64; got {what} = {span:.6g} s")
 
 
 def one_of(name: str, x: Any, choices: Iterable[Any]) -> Any:
@@ -326,28 +366,42 @@ def non_negative_per_item(name: str, value: ArrayLike, count: int, *,
 
 
 def index_array(name: str, value: ArrayLike, shape: tuple[int | None, ...],
-                count: int | None = None, *, copy: bool = True) -> np.ndarray:
+                count: int | None = None, *, copy: bool = True,
+                single: bool = False) -> np.ndarray:
     """``value`` as a C-contiguous int64 array of ``shape`` (``None``: any length) whose
     entries index ``count`` items (in [0, count - 1]; any integer when ``count`` is None).
 
     A fresh copy, unless ``copy=False`` (for indices used at once and not kept, an int64
     array may then come back as it is). An empty list is taken whatever its dtype (``[]`` is
-    float64 to NumPy).
+    float64 to NumPy). With ``single`` (for ``shape`` ``(None,)``) one index, a scalar, is
+    taken as the array of that index. Anything NumPy cannot make an array of (ragged lists)
+    is refused as not an array of integer indices.
     """
     if (type(value) is np.ndarray and value.dtype is _I64 and 0 < value.size <= SMALL
             and _fits(shape, value.shape)):
         if count is not None:
             flat = value.ravel().tolist()
             if not (min(flat) >= 0 and max(flat) < count):
-                return _checked_indices(name, value, shape, count, copy)
+                return _checked_indices(name, value, shape, count, copy, single)
         return value.copy() if copy or not value.flags.c_contiguous else value
-    return _checked_indices(name, value, shape, count, copy)
+    if single and type(value) is int and 0 <= value and (count is None or value < count):
+        return np.array([value], dtype=np.int64)
+    return _checked_indices(name, value, shape, count, copy, single)
 
 
 def _checked_indices(name: str, value: ArrayLike, shape: tuple[int | None, ...],
-                     count: int | None, copy: bool) -> np.ndarray:
+                     count: int | None, copy: bool, single: bool = False) -> np.ndarray:
     """``index_array`` for any input (its general path, which raises its errors)."""
-    raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    if isinstance(value, np.ndarray):
+        raw = value
+    else:
+        try:
+            raw = np.asarray(value)
+        except (TypeError, ValueError, OverflowError) as exc:  # ragged nested lists
+            raise ValueError(f"{name} must be an array of integer indices of shape "
+                             f"{_shape_text(shape)}, got {value!r}") from exc
+    if single and raw.ndim == 0:
+        raw = raw.reshape(1)
     if raw.size == 0:
         raw = np.zeros([0 if s is None else s for s in shape], dtype=np.int64)
     if raw.ndim != len(shape) or any(s is not None and s != a
@@ -389,9 +443,13 @@ def unit_vector(name: str, value: ArrayLike, dims: tuple[int, ...] = (2, 3)) -> 
 
 
 __all__ = [
+    "MAX_COPIES",
+    "MAX_ENV_PARTICLES",
     "MAX_STEPS",
     "MIN_MASS",
+    "SAFE_SPAN",
     "as_array",
+    "end_time",
     "in_range",
     "in_unit_interval",
     "index_array",

@@ -12,6 +12,8 @@ import pytest
 from conftest import DIMS
 
 import sim
+from sim import validate as ck
+from sim.batch import BatchSystem
 from sim.reference import reference_deriv
 
 NAN = math.nan
@@ -90,6 +92,7 @@ BAD_CONSTRUCTION: dict[str, tuple[Callable[[], object], str]] = {
     "field_arity": (lambda: sim.ForceField(_field_two_args), r"\bfn\b.*_field_two_args"),
     "field_body": (lambda: sim.ForceField(_field_bad_body), r"\bfn\b.*Unknown attribute"),
     "add_junk": (lambda: two().add("gravity"), r"\badd\b"),  # type: ignore[arg-type]
+    "add_0d_array": (lambda: two().add(np.array(1.0)), r"\badd\b"),  # type: ignore[arg-type]
     # planes
     "restitution_high": (lambda: sim.Plane((0.0, 0.0), (0.0, 1.0), restitution=1.5),
                          r"\brestitution\b"),
@@ -378,3 +381,234 @@ def test_rest_none_springs_take_each_systems_lengths() -> None:
     np.testing.assert_array_equal(b.forces[0].rest, [2.0])  # type: ignore[attr-defined]
     np.testing.assert_array_equal(b.deriv(), 0.0)  # at rest: no force in either
     np.testing.assert_array_equal(a.deriv(), 0.0)
+
+
+# -- ragged index arguments, per-copy fields, end times, sizes (the fuzz report) -------------
+
+RAGGED = [[0], [0, 1]]  # NumPy cannot make an array of it ("inhomogeneous shape")
+
+
+def scene() -> sim.ParticleSystem:
+    """Two particles in 3-D with a spring, a vortex, a field, drag and a plane: every
+    parameter a ``set_*`` method changes."""
+    ps = sim.ParticleSystem([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    return ps.add(sim.DampedSprings([[0, 1]], ks=10.0), sim.Vortex((0.0, 0.0, 0.0)),
+                  sim.MagneticField((0.0, 0.0, 1.0)), sim.ViscousDrag(0.1),
+                  sim.Plane((0.0, 0.0, -1.0), (0.0, 0.0, 1.0)))
+
+
+def batch_of(ps: sim.ParticleSystem, num: int = 3) -> BatchSystem:
+    return BatchSystem(ps, num)
+
+
+RAGGED_INDEX_CALLS: dict[str, tuple[Callable[[sim.ParticleSystem, BatchSystem], object], str]] = {
+    "system_set_mass": (lambda ps, b: ps.set_mass(RAGGED, 1.0), "indices"),
+    "system_set_particles": (lambda ps, b: ps.set_particles(RAGGED, np.zeros((2, 3))),
+                             "indices"),
+    "system_set_springs": (lambda ps, b: ps.set_springs(RAGGED, ks=1.0), "indices"),
+    "system_set_planes": (lambda ps, b: ps.set_planes(RAGGED, friction=0.1), "indices"),
+    "springs_pairs": (lambda ps, b: sim.DampedSprings(RAGGED), "pairs"),
+    "batch_set_mass_b": (lambda ps, b: b.set_mass(RAGGED, 0, 1.0), "b"),
+    "batch_set_mass_indices": (lambda ps, b: b.set_mass(0, RAGGED, 1.0), "indices"),
+    "batch_set_particles_b": (lambda ps, b: b.set_particles(RAGGED, 0, np.zeros((1, 3))), "b"),
+    "batch_set_particles_indices": (lambda ps, b: b.set_particles(0, RAGGED, np.zeros((2, 3))),
+                                    "indices"),
+    "batch_set_springs_b": (lambda ps, b: b.set_springs(RAGGED, ks=1.0), "b"),
+    "batch_set_springs_b_indices": (lambda ps, b: b.set_springs(RAGGED, 0, ks=1.0), "b"),
+    "batch_set_springs_indices": (lambda ps, b: b.set_springs(0, RAGGED, ks=1.0), "indices"),
+    "batch_set_vortex_b": (lambda ps, b: b.set_vortex(RAGGED, 0, magnitude=1.0), "b"),
+    "batch_set_planes_b": (lambda ps, b: b.set_planes(RAGGED, friction=0.1), "b"),
+    "batch_set_planes_indices": (lambda ps, b: b.set_planes(0, RAGGED, friction=0.1),
+                                 "indices"),
+    "batch_set_drag_b": (lambda ps, b: b.set_drag(RAGGED, 0.1), "b"),
+    "batch_set_magnetic_field_b": (lambda ps, b: b.set_magnetic_field(RAGGED, (0.0, 0.0, 1.0)),
+                                   "b"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RAGGED_INDEX_CALLS))
+def test_ragged_index_arguments_are_refused_naming_the_argument(case: str) -> None:
+    """A ragged index list gave NumPy's "inhomogeneous shape" error, which names no argument."""
+    call, name = RAGGED_INDEX_CALLS[case]
+    ps = scene()
+    batch = batch_of(scene())
+    before = ps.get_state(), ps.deriv(), batch.Y.copy(), batch.pp.copy(), batch.sp_par.copy()
+    with pytest.raises(ValueError, match=rf"^{name} must be an array of integer indices "
+                                         rf"of shape \(any,( 2)?\), got \[\[0\], \[0, 1\]\]$"):
+        call(ps, batch)
+    after = ps.get_state(), ps.deriv(), batch.Y, batch.pp, batch.sp_par
+    assert all(np.array_equal(x, y) for x, y in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize("key, value", [("axis", [[0.0, 0.0, 1.0], [0.0, 1.0]]),
+                                        ("tightness", [[1.0], [1.0, 2.0]]),
+                                        ("core", [0.1, [0.2]])])
+def test_ragged_per_copy_vortex_values_are_refused_naming_the_parameter(key: str,
+                                                                        value: object) -> None:
+    batch = batch_of(scene())
+    vort = batch.vort.copy()
+    with pytest.raises(ValueError, match=rf"^{key} must be an array of real numbers"):
+        batch.set_vortex([0, 1], 0, **{key: value})
+    np.testing.assert_array_equal(batch.vort, vort)
+
+
+def test_one_index_is_still_taken_as_a_scalar_or_a_numpy_integer() -> None:
+    """The index checks took one index as a list of one (``np.atleast_1d``) and still do."""
+    ps, batch = scene(), batch_of(scene())
+    for index in (1, np.int64(1), np.array(1), [1], np.array([1])):
+        ps.set_mass(index, 2.0)
+        batch.set_mass(index, index, 3.0)
+        batch.set_drag(index, 0.5)
+    assert ps.m.tolist() == [1.0, 2.0]
+    assert batch.m.tolist() == [[1.0, 1.0], [1.0, 3.0], [1.0, 1.0]]
+    with pytest.raises(ValueError, match=r"indices\[0\] = 2 is out of range"):
+        ps.set_mass(2, 1.0)
+    with pytest.raises(ValueError, match=r"b\[0\] = -1 is out of range"):
+        batch.set_drag(-1, 0.5)
+
+
+@pytest.mark.parametrize("d, B, shape", [
+    (3, [[0.0, 1.0], [0.0, 1.0]], r"\(2, 2\)"),  # (k, 2) in 3-D: NumPy's broadcasting error
+    (3, np.zeros((2, 3, 1)), r"\(2, 3, 1\)"),
+    (3, np.zeros((3, 3)), r"\(3, 3\)"),  # one per copy, but 3 copies for 2
+    (2, np.zeros((2, 3)), r"\(2, 3\)"),  # 2-D takes the out-of-plane scalar
+    (2, np.zeros(3), r"\(3,\)"),
+])
+def test_batch_magnetic_field_per_copy_shape_is_checked(d: int, B: object, shape: str) -> None:
+    x = np.zeros((1, d))
+    batch = BatchSystem(sim.ParticleSystem(x).add(sim.MagneticField(1.0 if d == 2 else
+                                                                    (0.0, 0.0, 1.0))), 3)
+    pp = batch.pp.copy()
+    one = r"\(2,\)" if d == 2 else r"\(2, 3\)"
+    with pytest.raises(ValueError, match=rf"B must be one field for every copy or one per copy: "
+                                         rf"in {d}-D .* shape {one} with one per copy; got shape "
+                                         rf"{shape}"):
+        batch.set_magnetic_field([0, 1], B)
+    np.testing.assert_array_equal(batch.pp, pp)
+    good = [1.0, -1.0] if d == 2 else [[0.0, 0.0, 1.0], [0.5, 0.0, 0.0]]
+    batch.set_magnetic_field([0, 1], good)  # the right shape is still taken
+    assert not np.array_equal(batch.pp, pp)
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4", "rk45", "dop853"])
+@pytest.mark.parametrize("call", ["step", "run"])
+def test_an_advance_whose_end_time_overflows_is_refused(call: str, method: str) -> None:
+    """t + dt beyond float64: the time became inf silently (rk45: a misleading stiffness
+    error)."""
+    ps = sim.ParticleSystem([[0.5, 0.0]], t=1e308)  # at rest: a step of 1e307 s stays finite
+    y = ps.get_state()
+    name = "dt" if call == "step" else "duration"
+    with pytest.raises(ValueError, match=rf"^{name} must be at most 7\.97693e\+307 s from "
+                                         rf"t = 1e\+308 s, so that the end time t \+ {name} "
+                                         rf"stays finite in float64; got {name} = 1e\+308 s$"):
+        if call == "step":
+            ps.step(1e308, method)
+        else:
+            ps.run(1e308, 1e308, method)
+    assert ps.t == 1e308
+    np.testing.assert_array_equal(ps.get_state(), y)
+    ps.step(1e307, method)  # an end time within float64 is taken
+    assert ps.t == 1e308 + 1e307
+
+
+@pytest.mark.parametrize("t0, dt, nsteps", [
+    (1e308, 1e308, 1),
+    (0.0, 1e300, 10**10),  # dt * nsteps itself overflows
+    (1.7976931348623157e308, 1e292, 1),  # just above the span no finite time can overflow
+])
+def test_a_batch_advance_whose_end_time_overflows_is_refused(t0: float, dt: float,
+                                                             nsteps: int) -> None:
+    batch = BatchSystem(sim.ParticleSystem([[0.0, 0.0]]), 2)
+    batch.reset_copy(0, [[0.0, 0.0]], [[1.0, 0.0]], t0)
+    Y, t = batch.Y.copy(), batch.t.copy()
+    with pytest.raises(ValueError, match=r"^dt \* nsteps must be at most .* so that the end "
+                                         r"time t \+ dt \* nsteps stays finite in float64"):
+        batch.advance(dt, nsteps, "euler")
+    np.testing.assert_array_equal(batch.Y, Y)
+    np.testing.assert_array_equal(batch.t, t)
+    batch.advance(1e-3, 2, "euler")  # a span far below the largest float: any time takes it
+    assert batch.t[1] == 2e-3 and batch.t[0] == t0 + 2e-3
+
+
+@pytest.mark.parametrize("method", sim.ADAPTIVE_METHODS)
+@pytest.mark.parametrize("call, t, name, got", [
+    ("step", 0.0, "dt", "1e-300"),
+    ("run_dt", 0.0, "dt", "1e-300"),
+    ("run_duration", 0.0, "duration", "1e-300"),
+    ("step", 1e10, "dt", "1e-05"),  # the least step grows with |t|: 1e-4 s at t = 1e10 s
+])
+def test_an_adaptive_step_below_round_off_names_the_argument(method: str, call: str, t: float,
+                                                             name: str, got: str) -> None:
+    """A tiny but valid dt on a force-free scene: rk45 stopped at once with "the scene is too
+    stiff for an explicit method", blaming the scene for the argument."""
+    ps = sim.ParticleSystem([[0.0, 0.0]], [[1.0, 0.0]], t=t)
+    least = re.escape(f"{1e-14 * max(1.0, t):.3g}")
+    with pytest.raises(ValueError, match=rf"^{name} must be more than {least} s for "
+                                         rf"method='{method}' .* got {name} = {got} s"):
+        if call == "step":
+            ps.step(float(got), method)
+        elif call == "run_dt":
+            ps.run(1.0, float(got), method)
+        else:
+            ps.run(float(got), 1e-3, method)
+    assert ps.t == t
+    ps.step(float(got), "rk4")  # the fixed-step methods take it
+    ps.step(1e-3, method)  # and a step above the least is taken
+    assert ps.x[0, 0] == pytest.approx(1e-3 + float(got), rel=1e-2)  # (t's round-off)
+
+
+@pytest.mark.parametrize("num", [10**400, 2**62, ck.MAX_COPIES + 1])
+def test_batch_copies_beyond_the_cap_are_refused_naming_num(num: int) -> None:
+    """10**400 gave an OverflowError, 2**62 NumPy's "array is too big"."""
+    with pytest.raises(ValueError, match=r"^num must be an integer in \[1, 2\*\*31\], got "):
+        BatchSystem(sim.ParticleSystem([[0.0, 0.0]]), num)
+
+
+def test_batch_copies_that_do_not_fit_in_memory_name_num(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    """Below the cap, copies that memory cannot hold raise MemoryError naming num (NumPy's
+    own names only bytes and a shape). Allocation is faked: a real one would take 100 GB."""
+    import sim.batch as sb
+
+    def no_memory(shape: object, *args: object, **kwargs: object) -> np.ndarray:
+        raise MemoryError("Unable to allocate 64.0 GiB for an array")
+
+    template = sim.ParticleSystem([[0.0, 0.0]])
+    template.packed()
+    monkeypatch.setattr(sb.aligned, "empty", no_memory)
+    monkeypatch.setattr(sb.aligned, "zeros", no_memory)
+    with pytest.raises(MemoryError, match=r"^num = 2147483648 copies of this 1-particle scene "
+                                          r"need about [0-9.]+ GiB, more than can be allocated"):
+        BatchSystem(template, ck.MAX_COPIES)
+
+
+def test_substeps_of_an_array_are_refused_naming_substeps() -> None:
+    """``substeps == 1`` on an array raised NumPy's "truth value ... is ambiguous"."""
+    ps = two()
+    for method in ("rk4", "rk45"):
+        with pytest.raises(ValueError, match=r"\bsubsteps\b"):
+            ps.step(1e-3, method, substeps=np.array([1.0, 2.0]))
+    assert ps.t == 0.0
+
+
+@pytest.mark.parametrize("fn", [sim.kinetic_energy, sim.potential_energy, sim.total_energy,
+                                sim.momentum])
+@pytest.mark.parametrize("value", [None, "x", 3.0, "batch"])
+def test_energy_helpers_take_only_a_particle_system(fn: Callable, value: object) -> None:
+    """None and "x" gave an AttributeError; a BatchSystem gave the summed momentum of all its
+    copies (or an AttributeError), silently, as if it were one system."""
+    if value == "batch":
+        value = batch_of(two(), 2)
+        pattern = r"^ps must be a sim\.ParticleSystem, got a BatchSystem"
+    else:
+        pattern = rf"^ps must be a sim\.ParticleSystem, got {re.escape(repr(value))}$"
+    with pytest.raises(ValueError, match=pattern):
+        fn(value)
+    ps = sim.ParticleSystem([[0.0, 0.0]], [[3.0, 4.0]], m=2.0)
+    assert sim.kinetic_energy(ps) == 25.0 and sim.momentum(ps).tolist() == [6.0, 8.0]
+
+
+@pytest.mark.parametrize("value", [None, "x", np.zeros((1, 2))])
+def test_batch_over_takes_only_a_particle_system(value: object) -> None:
+    with pytest.raises(ValueError, match=r"^ps must be a sim\.ParticleSystem, got "):
+        BatchSystem.over(value)  # type: ignore[arg-type]

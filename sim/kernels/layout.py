@@ -95,3 +95,7 @@ OK = 0
 DIVERGED = 1
 STEP_UNDERFLOW = 2
 STEP_LIMIT = 3
+
+#: the least step (s) the adaptive methods take at time t is ``LEAST_STEP * max(1, |t|)``: a
+#: shorter one is lost in the round-off of t (the kernel then stops with STEP_UNDERFLOW)
+LEAST_STEP = 1e-14

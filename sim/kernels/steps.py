@@ -94,6 +94,7 @@ from .layout import (
     DIVERGED,
     F_CONTROL,
     F_GRAVITY,
+    LEAST_STEP,
     M_BLANES_MOAN4,
     M_DOP853,
     M_EULER,
@@ -537,7 +538,7 @@ def advance_adaptive(Y, t0, t_end, h, h_max, rtol, atol, max_abs, stats, max_ste
         attempts += 1
         last = t + h * (1.0 + 1e-9) >= t_end  # no sliver of a step left over by round-off
         hs = t_end - t if last else h
-        if hs <= 1e-14 * max(1.0, abs(t)):
+        if hs <= LEAST_STEP * max(1.0, abs(t)):
             return STEP_UNDERFLOW, t, h
         if METHOD == M_DOP853:
             err = dop853_trial(t, hs, Y, Yn, T, K, lst, nc, sc, rtol, atol)
