@@ -16,6 +16,11 @@ from ._base import Check, ParticleEnv, Start, uniform_param
 from .vector import ParticleVectorEnv
 
 GRAVITY = 9.81  # m/s^2
+POS_BOUND = 5.0  # m: the observation's bound on positions (and the target)
+#: the longest chain (m, rest length ``(n - 1) spacing``): the target is drawn up to 0.7 of
+#: the length above the floor and the tail reaches it hanging from the head, which then stands
+#: 1.7 lengths high; that must stay inside the observation's ``POS_BOUND``
+MAX_LENGTH = POS_BOUND / 1.7
 
 
 class ChainLiftEnv(ParticleEnv):
@@ -79,11 +84,13 @@ class ChainLiftEnv(ParticleEnv):
       (h = 12.5 ms: h * omega_max = 1.6 at the default stiffness, below the bound 2).
     - ``render_mode``: None, "rgb_array" or "human".
 
-    Allowed: n_particles an integer >= 2, hold_steps an integer >= 1; mass, spacing, max_force,
-    target_radius, dt > 0; stiffness, damping, friction, drag, ctrl_cost, success_bonus >= 0;
-    all finite real numbers (no bools or strings), ranges with low <= high; substeps an
-    integer >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options
-    likewise.
+    Allowed: n_particles an integer in [2, 2**20] (``sim.validate.MAX_ENV_PARTICLES``),
+    hold_steps an integer >= 1; spacing in (0, 2.94 / (n_particles - 1)] m (``MAX_LENGTH``: the
+    chain at most 2.94 m long, so that its head, 1.7 lengths high when the tail hangs at the
+    highest target, stays inside the observation's 5 m); mass, max_force, target_radius, dt >
+    0; stiffness, damping, friction, drag, ctrl_cost, success_bonus >= 0; all finite real
+    numbers (no bools or strings), ranges with low <= high; substeps an integer >= 1.
+    Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
 
     ## Version History
     - v0: initial version.
@@ -108,8 +115,13 @@ class ChainLiftEnv(ParticleEnv):
                  success_bonus: float = 10.0, integrator: str = "symplectic_euler",
                  dt: float = 0.05, substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        n = self.n_particles = ck.integer("n_particles", n_particles, 2)
-        self.spacing = ck.positive("spacing", spacing, "m")
+        n = self.n_particles = ck.integer("n_particles", n_particles, 2, ck.MAX_ENV_PARTICLES)
+        most = MAX_LENGTH / (n - 1)
+        self.spacing = ck.real(
+            "spacing", spacing, f"in (0, {MAX_LENGTH:.3g} / (n_particles - 1)] = (0, {most:.4g}]"
+            f" (m: a chain at most {MAX_LENGTH:.3g} m long, whose head, {1.7:g} lengths high "
+            f"when the tail hangs at the highest target, stays inside the observation's "
+            f"{POS_BOUND:g} m)", lambda v: 0.0 < v <= most)
         checks = self.option_checks
         self.ranges = {"mass": uniform_param("mass", mass, checks["mass"]),
                        "stiffness": uniform_param("stiffness", stiffness, checks["stiffness"]),
@@ -138,7 +150,7 @@ class ChainLiftEnv(ParticleEnv):
         self._setup(ps, integrator=integrator, dt=dt, substeps=substeps,
                     act_rows=np.zeros(2, dtype=np.int64), act_cols=np.arange(2),
                     act_scale=np.full(2, self.max_force), pos_idx=np.arange(n),
-                    vel_idx=np.arange(n), track=n - 1, pos_bound=5.0, vel_bound=20.0,
+                    vel_idx=np.arange(n), track=n - 1, pos_bound=POS_BOUND, vel_bound=20.0,
                     w_dist=1.0, w_ctrl=ctrl_cost, bonus=success_bonus, radius=target_radius,
                     vmax=np.inf, view=(-1.5, 1.5, -0.2, 1.8), render_mode=render_mode,
                     extra_bounds=((0.0,), (1.0,)))

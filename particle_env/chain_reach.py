@@ -64,7 +64,8 @@ class ChainReachEnv(ParticleEnv):
       (h = 12.5 ms: h * omega_max = 1.1 at the default stiffness, below the bound 2).
     - ``render_mode``: None, "rgb_array" or "human" (3-D is drawn from the side, x-z).
 
-    Allowed: n_particles an integer >= 2, dim the integer 2 or 3; mass, spacing, max_force,
+    Allowed: n_particles an integer in [2, 2**20] (``sim.validate.MAX_ENV_PARTICLES``), dim
+    the integer 2 or 3; mass, spacing, max_force,
     target_radius, dt > 0; stiffness, damping, friction, ctrl_cost, success_bonus >= 0; all
     finite real numbers (no bools or strings), ranges with low <= high; substeps an integer
     >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
@@ -89,7 +90,7 @@ class ChainReachEnv(ParticleEnv):
                  target_radius: float = 0.1, integrator: str = "symplectic_euler",
                  dt: float = 0.05, substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        n_particles = ck.integer("n_particles", n_particles, 2)
+        n_particles = ck.integer("n_particles", n_particles, 2, ck.MAX_ENV_PARTICLES)
         spacing = ck.positive("spacing", spacing, "m")
         dim = ck.one_of("dim", dim, (2, 3))
         self.n_particles, self.dim, self.spacing = n_particles, dim, spacing

@@ -31,6 +31,8 @@ wrong half (moving the fixed one onto the other) is caught by the fixed half's d
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 import sim
@@ -85,8 +87,8 @@ def cloth_system(n_side: int = N_SIDE, *, spacing: float = SPACING, mass: float 
                  bend_stiffness: float = BEND_STIFFNESS, damping: float = DAMPING,
                  bend_damping: float = BEND_DAMPING, drag: float = DRAG,
                  friction: float = FRICTION) -> sim.ParticleSystem:
-    """The cloth scene (module docstring): ``n_side`` (an even integer >= 4) particles per
-    side, ``spacing`` (m) apart, of ``mass`` (kg) each, flat and at rest on the floor z = 0.
+    """The cloth scene (module docstring): ``n_side`` (an even integer in [4, 1024]) particles
+    per side, ``spacing`` (m) apart, of ``mass`` (kg) each, flat and at rest on the floor z = 0.
 
     Springs take their rest lengths from the flat grid (``spacing``, ``spacing sqrt 2``, ``2
     spacing``); structural and shear springs have ``damping`` (kg/s), bending springs
@@ -112,12 +114,18 @@ def cloth_system(n_side: int = N_SIDE, *, spacing: float = SPACING, mass: float 
     return ps
 
 
+#: the largest ``n_side``: the even integer whose square is ``MAX_ENV_PARTICLES`` (2**20
+#: particles of ``sim.validate``)
+MAX_N_SIDE = math.isqrt(ck.MAX_ENV_PARTICLES) // 2 * 2
+
+
 def check_n_side(n_side: object) -> int:
-    """``n_side`` taken: an even integer >= 4 (a cloth folds in half along a grid midline)."""
-    n = ck.integer("n_side", n_side, 4)
+    """``n_side`` taken: an even integer in [4, ``MAX_N_SIDE``] = [4, 1024] (a cloth folds in
+    half along a grid midline; ``n_side**2`` particles)."""
+    n = ck.integer("n_side", n_side, 4, MAX_N_SIDE)
     if n % 2:
-        raise ValueError(f"n_side must be an even integer >= 4 (the fold line runs between two "
-                         f"columns), got {n!r}")
+        raise ValueError(f"n_side must be an even integer in [4, {MAX_N_SIDE}] (the fold line "
+                         f"runs between two columns), got {n!r}")
     return n
 
 
@@ -182,6 +190,7 @@ __all__ = [
     "FRICTION",
     "INTEGRATOR",
     "MASS",
+    "MAX_N_SIDE",
     "N_SIDE",
     "SHEAR_STIFFNESS",
     "SPACING",

@@ -19,6 +19,11 @@ from .pickers import ACTION_SIZE
 FIXED_SHADE = (200, 232, 200)  # the fixed half's start, drawn under the cloth
 MOVING_SHADE = (236, 226, 206)  # the moving half's start
 AXES = (0, 1, "x", "y")
+POS_BOUND = 1.0  # m: the observation's bound on particle positions
+START_OFFSET = 0.05  # m: the cloth's centre starts within this of the origin in x and y
+#: the widest cloth (m, ``(n_side - 1) spacing``) whose flat start, centred within
+#: ``START_OFFSET`` of the origin, lies inside the observation's ``POS_BOUND``
+MAX_WIDTH = 2.0 * (POS_BOUND - START_OFFSET)
 
 
 def _axis(name: str, value: Any) -> int:
@@ -126,8 +131,10 @@ class ClothFoldEnv(PickerTaskEnv):
       methods do (0.014-0.018 m).
     - ``render_mode``: None, "rgb_array" or "human" (a top view).
 
-    Allowed: n_side an even integer >= 4; stiffness, shear_stiffness, bend_stiffness, friction,
-    ctrl_cost, success_bonus finite and >= 0; spacing, mass, picker_speed, grip_radius,
+    Allowed: n_side an even integer in [4, 1024] (``cloth.MAX_N_SIDE``: 2**20 particles);
+    spacing in (0, 1.9 / (n_side - 1)] m (``MAX_WIDTH``: the flat cloth, centred within 0.05 m
+    of the origin, inside the observation's 1 m); stiffness, shear_stiffness, bend_stiffness,
+    friction, ctrl_cost, success_bonus finite and >= 0; mass, picker_speed, grip_radius,
     success_threshold, fixed_tolerance, dt finite and > 0; substeps an integer >= 1. Anything
     else raises ``ValueError`` naming the argument; ``reset`` options likewise.
 
@@ -154,7 +161,11 @@ class ClothFoldEnv(PickerTaskEnv):
                  substeps: int = cl.SUBSTEPS, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         n = self.n_side = cl.check_n_side(n_side)
-        self.spacing = ck.positive("spacing", spacing, "m")
+        most = MAX_WIDTH / (n - 1)
+        self.spacing = ck.real(
+            "spacing", spacing, f"in (0, {MAX_WIDTH:g} / (n_side - 1)] = (0, {most:.4g}] (m: "
+            f"the flat cloth at most {MAX_WIDTH:g} m wide, so that it starts inside the "
+            f"observation's {POS_BOUND:g} m)", lambda v: 0.0 < v <= most)
         threshold = ck.positive("success_threshold", success_threshold, "m")
         self.fixed_tolerance = ck.positive("fixed_tolerance", fixed_tolerance, "m")
         ctrl_cost = ck.non_negative("ctrl_cost", ctrl_cost)
@@ -173,7 +184,7 @@ class ClothFoldEnv(PickerTaskEnv):
         view = max(0.45, half + 0.12)
         self._setup(ps, integrator=integrator, dt=dt, substeps=substeps,
                     act_rows=np.zeros(0), act_cols=np.zeros(0), act_scale=np.zeros(0),
-                    pos_idx=np.arange(N), vel_idx=np.arange(N), track=0, pos_bound=1.0,
+                    pos_idx=np.arange(N), vel_idx=np.arange(N), track=0, pos_bound=POS_BOUND,
                     vel_bound=10.0, w_dist=1.0, w_ctrl=ctrl_cost, bonus=success_bonus,
                     radius=threshold, vmax=math.inf, view=(-view, view, -view, view),
                     render_mode=render_mode)
@@ -188,7 +199,7 @@ class ClothFoldEnv(PickerTaskEnv):
     # -- the task --------------------------------------------------------------------------
     def sample_start(self, rng: np.random.Generator, opts: dict[str, Any]) -> Start:
         r = rng.random(4)  # centre (2), axis, side: one draw per reset
-        centre = 0.05 * (2.0 * r[:2] - 1.0)
+        centre = START_OFFSET * (2.0 * r[:2] - 1.0)
         axis = opts.get("axis", int(r[2] < 0.5))
         side = opts.get("side", 1 if r[3] < 0.5 else -1)
         x = self._flat.copy()

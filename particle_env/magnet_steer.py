@@ -15,11 +15,18 @@ from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
-from ._base import Check, Start
+from ._base import MAX_ABS, Check, Start
 from ._render import BACKGROUND, GROUND, HEAD, PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
 N_WAYPOINTS = 3
+
+#: the largest ``half_size`` (m) and cruising speed ``thrust / drag`` (m/s): a tenth of the
+#: divergence bound ``MAX_ABS`` of the state, so that the box, the speed and the observation's
+#: bounds (2.83 half_size, 2 v0) stay finite and far inside it (a box of 1e160 m gave infinite
+#: distances and NaN rewards, thrust / drag = 2e300 m/s infinite observations)
+MAX_HALF_SIZE = 0.1 * MAX_ABS
+MAX_SPEED = 0.1 * MAX_ABS
 
 # entries of a copy's task state
 T_WAYPOINTS = 0  # the waypoints (x0, y0, x1, y1, x2, y2) (m)
@@ -254,12 +261,14 @@ class MagnetSteerEnv(ActuatedEnv):
       the turning velocity.
     - ``render_mode``: None, "rgb_array" or "human".
 
-    Allowed: half_size, waypoint_radius, thrust, drag, max_field, dt > 0; margin in
-    [0, half_size); min_separation in [0, half_size - margin]; mass >= 1e-300 kg; charge any
-    non-zero real with charge * max_field finite; restitution in [0, 1]; progress_weight,
-    waypoint_bonus, success_bonus, ctrl_cost >= 0; all finite real numbers (no bools or
-    strings); substeps an integer >= 1. Anything else raises ``ValueError`` naming the
-    argument; ``reset`` options likewise.
+    Allowed: half_size in (0, 1e5] m and ``v0 = thrust / drag`` in (0, 1e5] m/s
+    (``MAX_HALF_SIZE``, ``MAX_SPEED``: a tenth of the state's divergence bound 1e6, so that the
+    box, the speed and the observation's bounds stay finite and inside it); waypoint_radius,
+    thrust, drag, max_field, dt > 0; margin in [0, half_size); min_separation in [0, half_size
+    - margin]; mass >= 1e-300 kg; charge any non-zero real with charge * max_field finite;
+    restitution in [0, 1]; progress_weight, waypoint_bonus, success_bonus, ctrl_cost >= 0; all
+    finite real numbers (no bools or strings); substeps an integer >= 1. Anything else raises
+    ``ValueError`` naming the argument; ``reset`` options likewise.
 
     ## Version History
     - v0: initial version.
@@ -286,7 +295,9 @@ class MagnetSteerEnv(ActuatedEnv):
                  integrator: str = "rk4", dt: float = 0.1, substeps: int = 2,
                  render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        L = self.half_size = ck.positive("half_size", half_size, "m")
+        L = self.half_size = ck.real(
+            "half_size", half_size, f"in (0, {MAX_HALF_SIZE:g}] (m: a tenth of the state's "
+            f"divergence bound {MAX_ABS:g} m)", lambda v: 0.0 < v <= MAX_HALF_SIZE)
         self.margin = ck.real("margin", margin, f"in [0, half_size) = [0, {L:g}) (m)",
                               lambda v: 0.0 <= v < L)
         inner = L - self.margin
@@ -305,12 +316,14 @@ class MagnetSteerEnv(ActuatedEnv):
             ("progress_weight", progress_weight), ("waypoint_bonus", waypoint_bonus),
             ("success_bonus", success_bonus), ("ctrl_cost", ctrl_cost))}
         self.speed = self.thrust / self.drag  # the cruising speed v0 (m/s)
-        if not math.isfinite(self.speed):
-            raise ValueError(f"thrust / drag (the cruising speed, m/s) must be finite, got "
-                             f"{self.thrust!r} / {self.drag!r}")
+        if not 0.0 < self.speed <= MAX_SPEED:  # also inf, from a drag of 1e-300
+            raise ValueError(f"thrust / drag (the cruising speed v0, m/s) must be in (0, "
+                             f"{MAX_SPEED:g}] (a tenth of the state's divergence bound "
+                             f"{MAX_ABS:g}), got thrust / drag = {self.thrust!r} / {self.drag!r}"
+                             f" = {self.speed:g} m/s")
         #: the turning radius at the full field (m)
         self.min_radius = self.mass * self.speed / (abs(self.charge) * self.max_field)
-        ps = sim.ParticleSystem(np.zeros((1, 2)), m=self.mass, max_abs=1e6)
+        ps = sim.ParticleSystem(np.zeros((1, 2)), m=self.mass, max_abs=MAX_ABS)
         ps.add(sim.ViscousDrag(self.drag), sim.MagneticField(0.0, self.charge),
                sim.ControlForce(), *sim.box([-L, -L], [L, L], restitution=restitution))
         view = L + 0.15

@@ -69,8 +69,9 @@ def rope_system(n_particles: int = N_PARTICLES, *, spacing: float = SPACING,
                 bend_stiffness: float = BEND_STIFFNESS, damping: float = DAMPING,
                 bend_damping: float = BEND_DAMPING, drag: float = DRAG,
                 friction: float = FRICTION, floor: float = 0.0) -> sim.ParticleSystem:
-    """The rope scene: ``n_particles`` (>= 3) particles of ``mass`` (kg) lying straight along x
-    on the floor z = ``floor`` (m), centred at the origin, at rest.
+    """The rope scene: ``n_particles`` (an integer in [3, 2**20], ``MAX_ENV_PARTICLES`` of
+    ``sim.validate``) particles of ``mass`` (kg) lying straight along x on the floor z =
+    ``floor`` (m), centred at the origin, at rest.
 
     Stretch springs (i, i + 1) of rest length ``spacing`` (m), ``stiffness`` (N/m) and
     ``damping`` (kg/s); bending springs (i, i + 2) of rest length ``2 spacing`` (the rope is
@@ -78,7 +79,7 @@ def rope_system(n_particles: int = N_PARTICLES, *, spacing: float = SPACING,
     drag ``drag`` (kg/s); a floor plane with ``friction`` (Coulomb) and no bounce. The spring
     parameters may be 0 (no bending resistance, say), the mass and spacing must be > 0.
     """
-    n = ck.integer("n_particles", n_particles, 3)
+    n = ck.integer("n_particles", n_particles, 3, ck.MAX_ENV_PARTICLES)
     spacing = ck.positive("spacing", spacing, "m")
     mass = ck.mass("mass", mass)
     ks = ck.non_negative("stiffness", stiffness, "N/m")
@@ -111,7 +112,7 @@ def turning(shape: str, n: int, rng: np.random.Generator | None = None) -> np.nd
       drawn uniformly in [1/2, 7/8] (without ``rng``: 3/4), so its ends never meet.
     """
     shape = ck.one_of("shape", shape, SHAPES)
-    n = ck.integer("n", n, 3)
+    n = ck.integer("n", n, 3, ck.MAX_ENV_PARTICLES)
     k = n - 2
     tau = np.zeros(k)
     if shape == "U":

@@ -15,7 +15,7 @@ from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
-from ._base import Check, Start, uniform_param
+from ._base import MAX_ABS, Check, Start, uniform_param
 from ._render import PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
@@ -25,6 +25,10 @@ REST_MIN, REST_MAX = 0.75, 1.25
 #: the muscle presets (``muscles=``): which of the lattice's springs are muscles
 MUSCLE_SETS = ("outer_rows", "horizontal", "vertical", "diagonal", "structural", "all")
 MAX_SIDE = 32  # the most columns or rows of the lattice
+#: the largest body (m, ``(columns + rows) spacing``, the observation's position bound): a
+#: tenth of the divergence bound ``MAX_ABS`` of the state, so that the body, its springs' rest
+#: lengths and the observation's bounds stay finite and far inside it
+MAX_SIZE = 0.1 * MAX_ABS
 
 # entries of a copy's task state
 T_START = 0  # the centre of mass's x at the start (m)
@@ -287,7 +291,9 @@ class SoftWalkerEnv(ActuatedEnv):
       6, 91 at 12 and 89 at 24.
     - ``render_mode``: None, "rgb_array" or "human".
 
-    Allowed: mass, spacing, goal_distance, clock_period, dt > 0; stiffness, damping, friction,
+    Allowed: spacing in (0, 1e5 / (columns + rows)] m (``MAX_SIZE``: the body's size, the
+    observation's position bound, a tenth of the state's divergence bound 1e6 m); mass,
+    goal_distance, clock_period, dt > 0; stiffness, damping, friction,
     forward_weight, ctrl_cost, success_bonus >= 0; all finite real numbers (no bools or
     strings), ranges with low <= high; substeps an integer >= 1. Anything else raises
     ``ValueError`` naming the argument; ``reset`` options likewise.
@@ -319,7 +325,12 @@ class SoftWalkerEnv(ActuatedEnv):
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         self.shape = _shape(shape)
         nx, ny = self.shape
-        self.spacing = ck.positive("spacing", spacing, "m")
+        most = MAX_SIZE / (nx + ny)
+        self.spacing = ck.real(
+            "spacing", spacing, f"in (0, {MAX_SIZE:g} / (columns + rows)] = (0, {most:.4g}] (m: "
+            f"the body's size (columns + rows) spacing, the observation's position bound, at "
+            f"most {MAX_SIZE:g} m, a tenth of the state's divergence bound {MAX_ABS:g} m)",
+            lambda v: 0.0 < v <= most)
         checks = self.option_checks
         self.ranges = {"mass": uniform_param("mass", mass, checks["mass"]),
                        "stiffness": uniform_param("stiffness", stiffness, checks["stiffness"]),
@@ -340,7 +351,7 @@ class SoftWalkerEnv(ActuatedEnv):
         self._nominal = np.linalg.norm(x[pairs[self.muscles, 0]] - x[pairs[self.muscles, 1]],
                                        axis=1)
         self.task_state_size = T_REST + M
-        ps = sim.ParticleSystem(x, m=self.ranges["mass"][0], max_abs=1e6)
+        ps = sim.ParticleSystem(x, m=self.ranges["mass"][0], max_abs=MAX_ABS)
         ps.add(sim.Gravity([0.0, -GRAVITY]),
                sim.DampedSprings(pairs, self.ranges["stiffness"][0], self.ranges["damping"][0]),
                sim.Plane([0.0, 0.0], [0.0, 1.0], restitution=0.0,

@@ -21,6 +21,10 @@ from ._render import PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
 GRAVITY = 9.81  # m/s^2
+#: the largest ``half_size`` (m): a tenth of the divergence bound ``MAX_ABS`` of the state, so
+#: that the workspace, the particles scattered and herded in it and the observation's bounds
+#: (2 half_size) stay finite and far inside it (at 1e160 m the distances overflowed to NaN)
+MAX_HALF_SIZE = 0.1 * MAX_ABS
 
 # the task state's columns (per copy)
 T_CX = 0  # tornado axis x (m)
@@ -266,11 +270,14 @@ class TornadoHerdEnv(ActuatedEnv):
       substeps (2-5 cm at 1 substep, half as much at 4: first order).
     - ``render_mode``: None, "rgb_array" or "human" (a top view).
 
-    Allowed: n_particles an integer >= 1; mass >= 1e-300 kg; drag, friction, tightness,
-    min_magnitude, progress_weight, inside_weight, approach_weight, ctrl_cost, success_bonus
-    finite and >= 0; max_magnitude >= min_magnitude; pull finite and < mass g core; core,
-    max_speed, half_size, scatter_radius, goal_radius, dt finite and > 0; spawn_half_size in
-    (0, half_size]; min_goal_distance in [0, 2 spawn_half_size]; success_fraction in (0, 1];
+    Allowed: n_particles an integer in [1, 2**20] (``sim.validate.MAX_ENV_PARTICLES``); mass
+    >= 1e-300 kg; drag, friction, tightness, min_magnitude, progress_weight, inside_weight,
+    approach_weight, ctrl_cost, success_bonus finite and >= 0; max_magnitude >= min_magnitude;
+    pull finite and < mass g core; core, max_speed, goal_radius, dt finite and > 0; half_size
+    in (0, 1e5] m (``MAX_HALF_SIZE``, a tenth of the state's divergence bound 1e6 m, so the
+    workspace, the particles in it and the observation's bounds stay finite and inside it);
+    spawn_half_size and scatter_radius in (0, half_size] (a cluster no wider than the
+    workspace); min_goal_distance in [0, 2 spawn_half_size]; success_fraction in (0, 1];
     substeps an integer >= 1; all real numbers (no bools or strings). Anything else raises
     ``ValueError`` naming the argument; ``reset`` options likewise.
 
@@ -299,7 +306,7 @@ class TornadoHerdEnv(ActuatedEnv):
                  integrator: str = "symplectic_euler", dt: float = 0.05, substeps: int = 2,
                  render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
-        n = self.n_particles = ck.integer("n_particles", n_particles, 1)
+        n = self.n_particles = ck.integer("n_particles", n_particles, 1, ck.MAX_ENV_PARTICLES)
         self.mass = ck.mass("mass", mass)
         self.drag = ck.non_negative("drag", drag, "kg/s")
         self.friction = ck.non_negative("friction", friction)
@@ -315,12 +322,16 @@ class TornadoHerdEnv(ActuatedEnv):
             f"finite and >= min_magnitude = {self.min_magnitude:g} (N m)",
             lambda v: v >= self.min_magnitude)
         self.max_speed = ck.positive("max_speed", max_speed, "m/s")
-        L = self.half_size = ck.positive("half_size", half_size, "m")
+        L = self.half_size = ck.real(
+            "half_size", half_size, f"in (0, {MAX_HALF_SIZE:g}] (m: a tenth of the state's "
+            f"divergence bound {MAX_ABS:g} m)", lambda v: 0.0 < v <= MAX_HALF_SIZE)
         self.spawn_half_size = ck.real("spawn_half_size", spawn_half_size,
                                        f"in (0, half_size] = (0, {L:g}] (m)",
                                        lambda v: 0.0 < v <= L)
         S = self.spawn_half_size
-        self.scatter_radius = ck.positive("scatter_radius", scatter_radius, "m")
+        self.scatter_radius = ck.real("scatter_radius", scatter_radius,
+                                      f"in (0, half_size] = (0, {L:g}] (m)",
+                                      lambda v: 0.0 < v <= L)
         self.goal_radius = ck.positive("goal_radius", goal_radius, "m")
         self.min_goal_distance = ck.in_range("min_goal_distance", min_goal_distance, 0.0,
                                              2.0 * S, "m")

@@ -22,7 +22,7 @@ from ._base import ParticleEnv, PhysicsDivergenceWarning
 class ParticleVectorEnv(VectorEnv):
     """``num_envs`` copies of ``env_class``'s task (subclasses set ``env_class``).
 
-    :param num_envs: number of copies N.
+    :param num_envs: number of copies N, an integer in [1, 2**31] (``sim.validate.MAX_COPIES``).
     :param max_episode_steps: time limit (steps); ``gymnasium.make_vec`` passes the registered
         one; default ``env_class.default_max_episode_steps``.
     :param render_mode: None or "rgb_array" (``render`` returns one frame per copy).
@@ -44,7 +44,7 @@ class ParticleVectorEnv(VectorEnv):
                  render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  num_threads: int | None = None, **env_kwargs: Any) -> None:
-        num_envs = ck.integer("num_envs", num_envs, 1)
+        num_envs = ck.integer("num_envs", num_envs, 1, ck.MAX_COPIES)
         max_episode_steps = (self.env_class.default_max_episode_steps if max_episode_steps is None
                              else ck.integer("max_episode_steps", max_episode_steps, 1,
                                              ck.MAX_STEPS))

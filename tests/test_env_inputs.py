@@ -115,8 +115,8 @@ GUARD_ARG_CASES: list[tuple[str, dict[str, Any], str, str]] = [
     (REACH, {"restitution": True}, "restitution", REAL),
     (REACH, {"friction": -0.3}, "friction", NONNEG),
     (REACH, {"friction": INF}, "friction", NONNEG),
-    (CHAIN, {"n_particles": 8.0}, "n_particles", r"an integer >= 2"),
-    (CHAIN, {"n_particles": True}, "n_particles", r"an integer >= 2"),
+    (CHAIN, {"n_particles": 8.0}, "n_particles", r"an integer in \[2, 2\*\*20\]"),
+    (CHAIN, {"n_particles": True}, "n_particles", r"an integer in \[2, 2\*\*20\]"),
     (VORTEX, {"field": (-2.0, INF)}, "field", FINITE),
     (VORTEX, {"vortex_strength": NAN}, "vortex_strength", FINITE),
     (VORTEX, {"vortex_strength": (INF, 1.0)}, "vortex_strength", FINITE),
@@ -342,10 +342,13 @@ def test_numpy_scalars_and_ranges_are_taken_like_python_numbers() -> None:
 
 # -- the vector env's own arguments --------------------------------------------------------
 VEC_CASES: list[tuple[dict[str, Any], str, str]] = [
-    ({"num_envs": 2.5}, "num_envs", r"an integer >= 1"),  # silently became 2
-    ({"num_envs": 0}, "num_envs", r"an integer >= 1"),
-    ({"num_envs": True}, "num_envs", r"an integer >= 1"),
-    ({"num_envs": "3"}, "num_envs", r"an integer >= 1"),
+    ({"num_envs": 2.5}, "num_envs", r"an integer in \[1, 2\*\*31\]"),  # silently became 2
+    ({"num_envs": 0}, "num_envs", r"an integer in \[1, 2\*\*31\]"),
+    ({"num_envs": True}, "num_envs", r"an integer in \[1, 2\*\*31\]"),
+    ({"num_envs": "3"}, "num_envs", r"an integer in \[1, 2\*\*31\]"),
+    # a MemoryError from NumPy, or an OverflowError for 10**400, before the cap
+    ({"num_envs": 2**31 + 1}, "num_envs", r"an integer in \[1, 2\*\*31\], got 2147483649"),
+    ({"num_envs": 10**400}, "num_envs", r"got an integer of 401 digits"),
     ({"max_episode_steps": 0}, "max_episode_steps", r"an integer in \[1, "),
     ({"max_episode_steps": -5}, "max_episode_steps", r"an integer in \[1, "),
     ({"max_episode_steps": 12.5}, "max_episode_steps", r"an integer in \[1, "),
@@ -392,3 +395,81 @@ def test_vector_env_integer_arguments_of_numpy_types_are_taken() -> None:
     for _ in range(5):
         _, _, _, truncated, _ = venv.step(np.zeros((3, 2)))
     assert truncated.all()
+
+
+# -- bounds that keep observations finite, and sizes (the fuzz report) ----------------------
+HERD, MAGNET = particle_env.TornadoHerdEnv, particle_env.MagnetSteerEnv
+LIFT, CLOTH = particle_env.ChainLiftEnv, particle_env.ClothFoldEnv
+WALKER, ROPE = particle_env.SoftWalkerEnv, particle_env.RopeShapeEnv
+CHAIN_ENV = particle_env.ChainReachEnv
+BIG = r"in \(0, 100000\] \(m"  # a tenth of the state's divergence bound 1e6 m
+SPEED = r"in \(0, 100000\] \(a tenth of the state's divergence bound"
+
+# each was accepted as merely positive and gave NaN or inf observations or rewards
+BOUND_CASES: list[tuple[type, dict[str, Any], str, str]] = [
+    (HERD, {"half_size": 1e160}, "half_size", BIG),  # NaN obs and rewards, diverged False
+    (HERD, {"half_size": 1.5e5, "spawn_half_size": 1.0}, "half_size", BIG),
+    (HERD, {"scatter_radius": 1e300}, "scatter_radius", r"in \(0, half_size\] = \(0, 2\]"),
+    (HERD, {"scatter_radius": 2.5}, "scatter_radius", r"in \(0, half_size\] = \(0, 2\]"),
+    (MAGNET, {"half_size": 1e160}, "half_size", BIG),  # infinite distance, then NaN
+    (MAGNET, {"thrust": 1e300}, "thrust", SPEED),  # non-finite observations
+    (MAGNET, {"drag": 1e-300}, "drag", SPEED),
+    (MAGNET, {"thrust": 2e5, "drag": 1.0}, "thrust", SPEED),
+    (MAGNET, {"thrust": 1e-300, "drag": 1e300}, "thrust", SPEED),  # v0 underflows to 0
+    (LIFT, {"spacing": 1e300}, "spacing",
+     r"in \(0, 2\.94 / \(n_particles - 1\)\] = \(0, 0\.4202\] \(m: a chain at most 2\.94 m"),
+    (LIFT, {"spacing": 1.0, "n_particles": 4}, "spacing", r"= \(0, 0\.9804\]"),
+    (CLOTH, {"spacing": 1e300}, "spacing",
+     r"in \(0, 1\.9 / \(n_side - 1\)\] = \(0, 0\.1727\] \(m: the flat cloth at most 1\.9 m"),
+    (CLOTH, {"spacing": 0.7, "n_side": 4}, "spacing", r"= \(0, 0\.6333\]"),
+    # the message named ``rest``, the springs' rest length that overflowed
+    (WALKER, {"spacing": 1e300}, "spacing",
+     r"in \(0, 100000 / \(columns \+ rows\)\] = \(0, 1\.25e\+04\]"),
+    # sizes: OverflowError, NumPy's "Maximum allowed size exceeded" or a MemoryError before
+    (CHAIN_ENV, {"n_particles": 2**70}, "n_particles", r"an integer in \[2, 2\*\*20\]"),
+    (LIFT, {"n_particles": 10**400}, "n_particles", r"an integer in \[2, 2\*\*20\]"),
+    (HERD, {"n_particles": 10**400}, "n_particles", r"an integer in \[1, 2\*\*20\]"),
+    (ROPE, {"n_particles": 2**20 + 1}, "n_particles", r"an integer in \[3, 2\*\*20\]"),
+    (CLOTH, {"n_side": 1026}, "n_side", r"an integer in \[4, 1024\]"),
+    (CLOTH, {"n_side": 2**70}, "n_side", r"an integer in \[4, 1024\]"),
+]
+
+
+def _cls_id(case: tuple) -> str:
+    cls, kw, _, _ = case
+    text = "-".join(f"{k}={v!r}" if len(repr(v)) < 12 else f"{k}=big" for k, v in kw.items())
+    return f"{cls.__name__[:-3]}-{text}"
+
+
+@pytest.mark.parametrize("case", BOUND_CASES, ids=[_cls_id(c) for c in BOUND_CASES])
+def test_argument_beyond_its_finite_bound_names_parameter_and_range(case: tuple) -> None:
+    cls, kw, param, allowed = case
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=_pattern(param, allowed)) as err:
+            cls(**kw)
+    assert str(err.value).startswith(param) or " / " in str(err.value), err.value
+
+
+AT_THE_BOUNDS: list[tuple[type, dict[str, Any]]] = [
+    (HERD, {"half_size": 1e5, "spawn_half_size": 1e5, "scatter_radius": 1e5}),
+    (MAGNET, {"half_size": 1e5, "thrust": 1e5, "drag": 1.0}),
+    (LIFT, {"spacing": particle_env.chain_lift.MAX_LENGTH / 7}),
+    (CLOTH, {"spacing": 1.9 / 11}),
+    (WALKER, {"spacing": 1.25e4}),
+]
+
+
+@pytest.mark.parametrize(("cls", "kw"), AT_THE_BOUNDS,
+                         ids=[c.__name__ for c, _ in AT_THE_BOUNDS])
+def test_at_the_bounds_observations_and_rewards_stay_finite(cls: type, kw: dict) -> None:
+    env = cls(**kw)
+    obs, _ = env.reset(seed=0)
+    assert np.isfinite(obs).all() and env.observation_space.contains(obs)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        obs, reward, _, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape)
+                                           .astype(np.float32))
+        assert np.isfinite(obs).all() and env.observation_space.contains(obs)
+        assert math.isfinite(reward) and math.isfinite(info["distance"])
+        assert not info["diverged"]

@@ -109,14 +109,15 @@ def test_a_straight_rope_dropped_on_the_floor_settles_straight() -> None:
 
 @pytest.mark.parametrize("call, pattern", [
     (lambda: rs.goal_shape("circle", np.random.default_rng(0)), r"shape must be one of"),
-    (lambda: rs.goal_shape("U", np.random.default_rng(0), 2), r"n must be an integer >= 3"),
+    (lambda: rs.goal_shape("U", np.random.default_rng(0), 2),
+     r"n must be an integer in \[3, 2\*\*20\]"),
     (lambda: rs.goal_shape("U", np.random.default_rng(0), spacing=0.0), r"spacing"),
     (lambda: rs.goal_shape("U", np.random.default_rng(0), offset=-1.0), r"offset"),
     (lambda: rs.sample_goal(np.random.default_rng(0), shapes=()), r"at least one shape"),
     (lambda: rs.sample_goal(np.random.default_rng(0), shapes=("U", "U")), r"each once"),
     (lambda: rs.sample_goal(np.random.default_rng(0), shapes=("U", "O")), r"shapes must be one"),
     (lambda: rs.sample_goal(np.random.default_rng(0), shapes=3), r"shapes must be a sequence"),
-    (lambda: rs.rope_system(2), r"n_particles must be an integer >= 3"),
+    (lambda: rs.rope_system(2), r"n_particles must be an integer in \[3, 2\*\*20\]"),
     (lambda: rs.rope_system(mass=0.0), r"mass"),
     (lambda: rs.rope_system(stiffness=-1.0), r"stiffness must be finite and >= 0"),
     (lambda: rs.rope_system(friction=np.nan), r"friction"),
