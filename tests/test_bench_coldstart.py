@@ -8,7 +8,7 @@ import io
 import pytest
 
 import sim
-from sim.bench import coldstart
+from sim.bench import coldstart, timing
 
 
 def test_there_is_a_row_per_method_and_the_scenes_the_readme_shows() -> None:
@@ -29,3 +29,25 @@ def test_every_scene_row_runs_its_first_step() -> None:
             exec(snippet, {})
         first, total = map(float, out.getvalue().split())
         assert 0.0 <= first <= total, label
+
+
+def test_the_floor_rows_time_numba_alone_without_and_with_gymnasium(tmp_path) -> None:
+    labels = [label for label, _ in coldstart.floor_rows()]
+    assert labels == ["numba floor: one-line kernel", "numba floor + import gymnasium"]
+    # run as --hide-scipy runs it: numba's first call then never imports scipy.linalg
+    snippet = (coldstart._HIDE_SCIPY + coldstart.floor_rows()[0][1]
+               + "assert 'scipy.linalg' not in sys.modules and 'gymnasium' not in sys.modules\n")
+    cold = coldstart.fresh_process(snippet, str(tmp_path))
+    warm = coldstart.fresh_process(snippet, str(tmp_path))  # the kernel loaded from the cache
+    assert 0.0 < cold[0] <= cold[1] and 0.0 < warm[0] <= warm[1]
+    assert list((tmp_path / "floor").glob("floor_kernel.py"))
+    assert list(tmp_path.rglob("floor_kernel.total-*.nbi"))  # numba cached it
+
+
+def test_precompile_writes_the_bytecode_python_would_read() -> None:
+    import importlib.util
+    import os
+
+    assert timing.precompile()
+    source = os.path.join(os.path.dirname(sim.__file__), "system.py")
+    assert os.path.exists(importlib.util.cache_from_source(source))

@@ -12,18 +12,28 @@ gravity alone, and, with ``--envs``, every registered ``particle_env`` task's ``
 ``reset`` + ``step``. A row with an empty cache compiles only its own scene's kernels
 (``sim.kernels.specialise``); the generic kernels that compiled every method, force and
 dimension whatever the scene took 20-30 s.
+
+Two rows give the floor under every other: numba's own cost in a fresh process, ``import numpy``
+and ``numba`` and the first call of a one-line cached kernel (numba sets up its typing and
+lowering registries on the first compile or load), then the same with ``import gymnasium``. When
+SciPy is installed, numba imports ``scipy.linalg`` in that set-up; ``--hide-scipy`` runs every row
+as in an install without SciPy (``particle-gym[env]`` alone; the benches and tests install it).
+
+Each row runs as a user's process would (``sim.bench.timing.fresh_process``): the bytecode of
+``sim`` and ``particle_env`` is written first, as ``pip install`` does, and Python's default of
+writing bytecode holds (``PYTHONDONTWRITEBYTECODE`` is dropped), so a warm row reads the
+bytecode of the kernel modules generated for its scene, as a user's second run does. An env
+row seeds its action space, so its cold and warm runs take the same first step.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import subprocess
-import sys
 import tempfile
-import textwrap
 
 import sim
+from sim.bench import timing
 from sim.bench.speed import FLOOR_FRICTION
 
 #: build a scene with ``sim.bench.speed.chain_scene`` and take one step; prints import and
@@ -47,9 +57,48 @@ import particle_env
 t1 = time.perf_counter()
 env = gym.make({env_id!r})
 env.reset(seed=0)
+env.action_space.seed(0)  # the cold and the warm run take the same first step
 env.step(env.action_space.sample())
 print(t1 - t0, time.perf_counter() - t0)
 """
+
+
+#: the floor rows' kernel, a module of its own in the row's cache folder
+_FLOOR_KERNEL = """
+from numba import njit
+
+
+@njit(cache=True)
+def total(a):
+    return a.sum()
+"""
+
+_FLOOR = """
+import os, sys, time
+folder = os.path.join(os.environ["NUMBA_CACHE_DIR"], "floor")
+if not os.path.exists(os.path.join(folder, "floor_kernel.py")):
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, "floor_kernel.py"), "w") as f:
+        f.write({source!r})
+sys.path.insert(0, folder)
+t0 = time.perf_counter()
+import numpy as np
+import numba
+{gym}t1 = time.perf_counter()
+import floor_kernel
+floor_kernel.total(np.zeros(4))
+print(t1 - t0, time.perf_counter() - t0)
+"""
+
+#: put before a snippet: ``import scipy`` then raises ImportError, as without SciPy installed
+_HIDE_SCIPY = 'import sys\nsys.modules["scipy"] = None\n'
+
+
+def floor_rows() -> list[tuple[str, str]]:
+    """(label, snippet) for numba's own first-call cost, without and with gymnasium."""
+    return [("numba floor: one-line kernel", _FLOOR.format(source=_FLOOR_KERNEL, gym="")),
+            ("numba floor + import gymnasium",
+             _FLOOR.format(source=_FLOOR_KERNEL, gym="import gymnasium\n"))]
 
 
 def scene_rows(quick: bool) -> list[tuple[str, str]]:
@@ -87,12 +136,14 @@ def env_rows(quick: bool) -> list[tuple[str, str]]:
 
 def fresh_process(snippet: str, cache_dir: str) -> tuple[float, float]:
     """(import s, total s) of ``snippet`` run in a new interpreter with ``cache_dir`` as numba's
-    cache (the generated kernels of ``sim.kernels.specialise`` go there too)."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir}
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(snippet)], env=env,
-                         check=True, capture_output=True, text=True)
-    first, total = out.stdout.strip().splitlines()[-1].split()
-    return float(first), float(total)
+    cache (``sim.bench.timing.fresh_process``)."""
+    first, total = timing.fresh_process(snippet, cache_dir)
+    return first, total
+
+
+def _has_scipy() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("scipy") is not None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,10 +152,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="a few rows")
     parser.add_argument("--envs", action="store_true",
                         help="also every particle_env task's first make + reset + step")
+    parser.add_argument("--hide-scipy", action="store_true",
+                        help="run every row as without SciPy installed")
     args = parser.parse_args(argv)
-    rows = scene_rows(args.quick) + (env_rows(args.quick) if args.envs else [])
+    rows = floor_rows() + scene_rows(args.quick) + (env_rows(args.quick) if args.envs else [])
+    if args.hide_scipy:
+        rows = [(label, _HIDE_SCIPY + snippet) for label, snippet in rows]
+    compiled = timing.precompile()
     print(f"sim {sim.__version__} on {os.cpu_count()} cores: seconds from import to the end of "
           "the first step in a fresh process (import share in brackets)")
+    print("SciPy " + ("hidden" if args.hide_scipy else "installed" if _has_scipy() else
+                      "not installed") + "; bytecode of sim and particle_env "
+          + ("written first" if compiled else "not written (a folder is read-only)"))
     print(f"{'row':<44}{'cold cache':>16}{'warm cache':>16}")
     for label, snippet in rows:
         with tempfile.TemporaryDirectory() as cache:

@@ -20,8 +20,6 @@ import argparse
 import gc
 import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -32,7 +30,7 @@ from numba import njit
 import sim
 from sim import aligned
 from sim.bench.accuracy import problems
-from sim.bench.timing import K, interleaved, paired_ratio
+from sim.bench.timing import K, fresh_process, interleaved, paired_ratio
 
 
 def chain_scene(n: int, d: int = 2, *, springs: bool = True, drag: bool = True,
@@ -142,13 +140,9 @@ _FIRST_CALL = (
 
 
 def first_call_seconds(cache_dir: str | None) -> float:
-    """Import + build + first rk4 step in a fresh interpreter; ``cache_dir`` None: default cache."""
-    env = dict(os.environ)
-    if cache_dir is not None:
-        env["NUMBA_CACHE_DIR"] = cache_dir
-    out = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, check=True,
-                         capture_output=True, text=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    """Import + build + first rk4 step in a fresh interpreter; ``cache_dir`` None: default cache
+    (``sim.bench.timing.fresh_process``)."""
+    return fresh_process(_FIRST_CALL, cache_dir)[0]
 
 
 #: the fixed-cost table's rows: what each timer times (all in one process, kernels compiled)

@@ -8,7 +8,12 @@ measurements are best taken round by round (``paired_ratio``): both saw the same
 
 from __future__ import annotations
 
+import compileall
+import os
 import statistics
+import subprocess
+import sys
+import textwrap
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -30,3 +35,39 @@ def interleaved(timers: dict[K, Callable[[], float]], repeats: int) -> dict[K, l
 def paired_ratio(num: list[float], den: list[float]) -> float:
     """Median over rounds of num / den, the two measured in the same rounds."""
     return statistics.median(a / b for a, b in zip(num, den, strict=True))
+
+
+def precompile() -> bool:
+    """Write the bytecode of ``sim`` and (if installed) ``particle_env``, as ``pip install``
+    does; False where a folder cannot be written."""
+    import sim
+
+    folders = [os.path.dirname(sim.__file__)]
+    try:
+        import particle_env
+        folders.append(os.path.dirname(particle_env.__file__))
+    except ImportError:
+        pass
+    return all(compileall.compile_dir(folder, quiet=2) for folder in folders)
+
+
+_PRECOMPILED: list[bool] = []  # precompile's result, once per process
+
+
+def fresh_process(snippet: str, cache_dir: str | None) -> list[float]:
+    """The numbers ``snippet`` prints on its last line, run in a new interpreter with
+    ``cache_dir`` as numba's cache (None: the default one; the generated kernels of
+    ``sim.kernels.specialise`` go there too), as a user's process would run it: with the
+    bytecode of ``sim`` and ``particle_env`` written first (``precompile``, once per process)
+    and Python's default of writing bytecode (``PYTHONDONTWRITEBYTECODE`` dropped), so that a
+    warm run reads the bytecode of the kernel modules generated for its scene, as a user's
+    second run does."""
+    if not _PRECOMPILED:
+        _PRECOMPILED.append(precompile())
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(snippet)], env=env,
+                         check=True, capture_output=True, text=True)
+    return [float(v) for v in out.stdout.strip().splitlines()[-1].split()]
