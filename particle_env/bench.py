@@ -6,7 +6,9 @@ a single env of each task, the native ChainReach vector env at N = 1, 64, 256, 1
 ChainLift, RopeShape and ClothFold (picker tasks) ones at N = 64, 256, those of the tasks
 controlled through a field (TornadoHerd, MagnetSteer, SoftWalker) at N = 256, the bare batched
 simulation each runs on, the vector env's overhead over it, the ChainReach vector env at N = 256
-stepping its physics on 1 and 2 threads and with the automatic choice (``num_threads=None``),
+stepping its physics on 1 and 2 threads and with the automatic choice (``num_threads=None``)
+beside the most 2 threads could give it (the thread pool's ratio on compute-only calls as long
+as that env step's physics, with the rest of the step serial),
 Reacher-v5 (single and ``make_vec(..., 64, vectorization_mode="sync")``) and the first ``make``
 time with a cold and a warm numba cache. Actions are drawn beforehand from a numpy Generator.
 ``--burner`` keeps the last core busy throughout (a pure-Python loop pinned to it), as another
@@ -27,7 +29,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim.bench.timing import interleaved, paired_ratio
+from sim.bench.timing import fresh_process, interleaved, paired_ratio
 
 VECTOR_NS = (1, 64, 256, 1024)
 LIFT_NS = (64, 256)  # ChainLift-v0's vector env
@@ -45,6 +47,7 @@ import gymnasium as gym
 import particle_env
 env = gym.make("particle_env/ChainReach-v0")
 env.reset(seed=0)
+env.action_space.seed(0)
 env.step(env.action_space.sample())
 print(time.perf_counter() - t)
 """
@@ -113,6 +116,42 @@ def thread_timer(env_id: str, n: int, calls: int, num_threads: int | None
     return rate_timer(lambda k: venv.step(acts[k]), calls, n)
 
 
+def _spin(out: np.ndarray, c: int, iters: int) -> None:
+    """``iters`` dependent multiply-adds into ``out[c]``: work with no memory traffic."""
+    x = 1.0 + c
+    for _ in range(iters):
+        x = x * 1.0000001 + 1e-9
+    out[c] = x
+
+
+def ceiling_timers(seconds: float, calls: int) -> tuple[Callable[[], float],
+                                                         Callable[[], float]]:
+    """Timers (calls per second) of a call of ``seconds`` of compute-only work in two halves,
+    run one after the other on the calling thread, and on two threads through the pool that
+    steps the batches (``sim.threads.pool``): the most two threads can give a call of this
+    size on this machine, whatever the kernel."""
+    from numba import njit
+
+    from sim.threads import pool
+
+    spin = njit(nogil=True, cache=True)(_spin)
+    out = np.zeros(2)
+    spin(out, 0, 1000)
+    start = time.perf_counter()
+    spin(out, 0, 10_000_000)
+    iters = max(int(seconds / 2 / ((time.perf_counter() - start) / 1e7)), 1)
+    two = pool(2)
+
+    def serial(k: int) -> None:
+        spin(out, 0, iters)
+        spin(out, 1, iters)
+
+    def threaded(k: int) -> None:
+        two.run(lambda c: spin(out, c, iters), 2)
+
+    return rate_timer(serial, calls, 1), rate_timer(threaded, calls, 1)
+
+
 def start_burner() -> subprocess.Popen[bytes]:
     """A pure-Python loop in another process, pinned to the last core: the other core busy."""
     burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
@@ -121,19 +160,20 @@ def start_burner() -> subprocess.Popen[bytes]:
     return burner
 
 
-def vector_timers(env_id: str, n: int, calls: int) -> tuple[Callable[[], float],
-                                                            Callable[[], float]]:
-    """Timers of the vector env and of the bare batched sim at ``n`` copies, in env steps per
-    second. The bare sim gets the same actions (written straight into its control forces)
-    from the same start states."""
+def vector_timers(env_id: str, n: int, calls: int, num_threads: int | None = None
+                  ) -> tuple[Callable[[], float], Callable[[], float]]:
+    """Timers of the vector env and of the bare batched sim at ``n`` copies, both stepping
+    their physics on ``num_threads`` threads, in env steps per second. The bare sim gets the
+    same actions (written straight into its control forces) from the same start states."""
     import gymnasium as gym
 
     from sim.batch import BatchSystem
 
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                        num_threads=num_threads)
     venv.reset(seed=0)
     proto = venv.unwrapped.proto
-    batch = BatchSystem(proto.system, n)
+    batch = BatchSystem(proto.system, n, num_threads=num_threads)
     batch.Y[...] = venv.unwrapped.batch.Y
     acts = np.random.default_rng(0).uniform(-1, 1, (calls, *venv.action_space.shape))
     acts = acts.astype(np.float32)
@@ -188,13 +228,9 @@ def first_make_times() -> tuple[float, float]:
     """Seconds to import, make, reset and step ChainReach in a fresh process: with an empty
     numba cache (everything compiles) and again with the cache it left (warm)."""
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        out = []
-        for _ in range(2):
-            res = subprocess.run([sys.executable, "-c", MAKE_SNIPPET], env=env, check=True,
-                                 capture_output=True, text=True)
-            out.append(float(res.stdout.strip().splitlines()[-1]))
-    return out[0], out[1]
+        cold = fresh_process(MAKE_SNIPPET, cache)[0]
+        warm = fresh_process(MAKE_SNIPPET, cache)[0]
+    return cold, warm
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -253,8 +289,14 @@ def _report(args: argparse.Namespace) -> int:
     for n in CLOTH_NS:
         timers["vector", cloth, n], timers["bare", cloth, n] = actuated_vector_timers(
             cloth, n, 2 if args.quick else 3)
+    thread_calls = max(env_steps // THREAD_N, 5)
     for k in THREADS:
-        timers["threads", k] = thread_timer(chain, THREAD_N, max(env_steps // THREAD_N, 5), k)
+        timers["threads", k] = thread_timer(chain, THREAD_N, thread_calls, k)
+    # the pool's ceiling for a call the size of the env step's physics on one thread (its
+    # bare batch, three samples here), and that physics' share of a 1-thread env step
+    _, timers["bare threads", 1] = vector_timers(chain, THREAD_N, thread_calls, 1)
+    physics = THREAD_N / statistics.median(timers["bare threads", 1]() for _ in range(3))
+    timers["ceiling", 1], timers["ceiling", 2] = ceiling_timers(physics, thread_calls)
     reacher = reacher_timers(steps // 4, 20)
     if reacher is not None:
         timers["reacher", 1], timers["reacher", 64] = reacher
@@ -297,6 +339,12 @@ def _report(args: argparse.Namespace) -> int:
                 "on an idle machine, >= 0.95 with the other core busy)")
         rows.append((f"vector ChainReach N={THREAD_N}, {k or 'automatic'} thread(s)",
                      f"{med(('threads', k)):,.0f}", note))
+    # what 2 threads could give at best: the pool's ceiling on the physics, the rest serial
+    ceiling = paired_ratio(rates["ceiling", 2], rates["ceiling", 1])
+    serial = 1.0 - paired_ratio(rates["threads", 1], rates["bare threads", 1])
+    rows.append((f"  pool ceiling, {physics * 1e6:.0f} us compute-only calls", f"{ceiling:.2f}x",
+                 f"2 threads / 1; with the env's serial share ({serial:.0%} of a step): at "
+                 f"best {1.0 / (serial + (1.0 - serial) / ceiling):.2f}x of 1 thread"))
     if reacher is None:
         rows.append(("Reacher-v5 (MuJoCo)", "not installed",
                      'pip install "particle-gym[mujoco]" to compare'))

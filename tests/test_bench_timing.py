@@ -50,4 +50,10 @@ def test_env_bench_quick_report_has_every_row(capsys: pytest.CaptureFixture[str]
         assert re.search(rf"^single {name}\s+[\d,]+", text, flags=re.M), name
         assert re.search(rf"^vector {name.removesuffix('-v0')} N=256\s+[\d,]+\s+bare sim",
                          text, flags=re.M), name
+    ceiling = re.search(r"^  pool ceiling, \d+ us compute-only calls\s+(\d+\.\d\d)x\s+"
+                        r"2 threads / 1; with the env's serial share \(\d+% of a step\): "
+                        r"at best (\d+\.\d\d)x",
+                        text, flags=re.M)
+    assert ceiling, "the thread pool's ceiling row"
+    assert float(ceiling.group(2)) <= float(ceiling.group(1))  # a serial share only lowers it
     assert "medians over 5 rounds" in text
