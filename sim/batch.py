@@ -48,6 +48,10 @@ PARALLEL_MIN_SECONDS = 150e-6
 CORES = available_cores()
 #: chunks per thread: small enough that a worker the OS is slow to schedule holds back little
 CHUNKS_PER_THREAD = 4
+#: an automatic batch that costs enough for threads times each advance, threaded or serial,
+#: and takes the faster; once every this many advances it takes the other way, to notice when
+#: the other cores have become busy or idle again
+RECHECK_EVERY = 32
 
 #: the integrators a batch (and an environment) can use: ``sim.METHODS`` minus the adaptive ones
 FIXED_STEP_METHODS: tuple[str, ...] = tuple(m for m in METHODS if m not in ADAPTIVE_METHODS)
@@ -71,9 +75,10 @@ class BatchSystem:
     :param num_threads: threads that step the copies, an integer >= 1 (1: serial), or ``None``
         (the default) for automatic: serial until an advance is measured to cost at least
         ``PARALLEL_MIN_SECONDS``, then as many threads as the process has cores (at most one
-        per copy). The threads are Python threads over GIL-free kernels (``sim.threads``), not
-        numba's OpenMP pool, whose start would reset the thread count of every OpenMP user in
-        the process (torch's included). Results do not depend on it.
+        per copy) while those advances time faster than serial ones (not when the other cores
+        are busy; see ``threads_for``). The threads are Python threads over GIL-free kernels
+        (``sim.threads``), not numba's OpenMP pool, whose start would reset the thread count of
+        every OpenMP user in the process (torch's included). Results do not depend on it.
 
     The per-copy arrays (``Y``, ``t``, ``ctrl``, ``pp``, ``g``, ``sp_par``, ``vort``, ``planes``)
     are meant to be written in place (``batch.pp[b] = ...``), never reassigned.
@@ -175,6 +180,12 @@ class BatchSystem:
         self._chunks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._timed: set[int] = set()  # the integrator codes whose kernel has run here
         self._one_thread = self.num == 1 or self._num_threads == 1
+        # automatic threads: recent seconds per copy-step of a serial and of a threaded
+        # advance (0: not timed yet), and the advances that could take threads
+        self._serial_recent = 0.0
+        self._threaded_recent = 0.0
+        self._auto_calls = 0
+        self._pooled: set[int] = set()  # the thread counts this batch has run on
 
     @property
     def num_threads(self) -> int | None:
@@ -187,13 +198,24 @@ class BatchSystem:
         self._one_thread = self.num == 1 or self._num_threads == 1
 
     def threads_for(self, nsteps: int) -> int:
-        """The threads an ``advance`` of ``nsteps`` steps would take now."""
+        """The threads an ``advance`` of ``nsteps`` steps would take now.
+
+        Automatic (``num_threads=None``): one until the serial cost of such an advance is
+        measured to reach ``PARALLEL_MIN_SECONDS``; then every core (at most one per copy)
+        unless the advances timed since ran faster serially, which they do when the other
+        cores are busy; every ``RECHECK_EVERY``-th such advance takes the other way and is
+        timed too."""
         if self._num_threads is not None:
             return min(self._num_threads, self.num)
         work = self._serial_cost * self.num * nsteps
-        if work < PARALLEL_MIN_SECONDS:
+        threads = min(CORES, self.num)
+        if work < PARALLEL_MIN_SECONDS or threads == 1:
             return 1
-        return min(CORES, self.num)
+        threaded = self._threaded_recent
+        faster = threads if threaded == 0.0 or threaded < self._serial_recent else 1
+        if self._auto_calls % RECHECK_EVERY == RECHECK_EVERY - 1:
+            return 1 if faster > 1 else threads
+        return faster
 
     def _kernels(self, code: int) -> types.ModuleType:
         """The kernels compiled for the scene's composition and integrator ``code``."""
@@ -386,20 +408,16 @@ class BatchSystem:
         threads = self.threads_for(nsteps)
         args = (self.Y, self.t, dt, nsteps, self.max_abs, self._status, self._done,
                 *self._arrays)
+        automatic = self._num_threads is None
+        # time an automatic advance, unless it compiles or loads the kernel or starts the
+        # pool's threads
+        measure = (automatic and nsteps > 0 and code in self._timed
+                   and (threads == 1 or threads in self._pooled))
+        start = time.perf_counter()
         if threads == 1:
             whole, taken = self._whole
             taken[0] = 0
-            if nsteps == 0:
-                bad = step(whole, taken, 0, *args)
-            else:  # automatic: time it, unless this call compiles or loads the kernel
-                measure = code in self._timed
-                start = time.perf_counter()
-                bad = step(whole, taken, 0, *args)
-                if measure:
-                    cost = (time.perf_counter() - start) / (self.num * nsteps)
-                    known = self._serial_cost
-                    self._serial_cost = cost if known == 0.0 else min(cost, known)
-                self._timed.add(code)
+            bad = step(whole, taken, 0, *args)
         else:
             found = self._chunks.get(threads)
             if found is None:
@@ -410,8 +428,28 @@ class BatchSystem:
             # each thread runs the kernel once, from its own chunks: it takes chunks until
             # none is left
             pool(threads).run(lambda t: step(chunks, taken, t, *args), threads)
+            self._pooled.add(threads)
             bad = int(np.count_nonzero(self._status))
+        if measure:
+            self._timed_advance(threads, nsteps, time.perf_counter() - start)
+        elif automatic:
+            self._timed.add(code)
         return self._finish(bad)
+
+    def _timed_advance(self, threads: int, nsteps: int, seconds: float) -> None:
+        """Record an automatic advance of ``nsteps`` steps that took ``seconds`` on ``threads``
+        threads (see ``threads_for``)."""
+        cost = seconds / (self.num * nsteps)
+        if self._serial_cost * self.num * nsteps >= PARALLEL_MIN_SECONDS:
+            self._auto_calls += 1  # an advance that could take threads
+        if threads == 1:
+            known = self._serial_cost
+            self._serial_cost = cost if known == 0.0 else min(cost, known)
+            recent = self._serial_recent
+            self._serial_recent = cost if recent == 0.0 else 0.5 * (recent + cost)
+        else:
+            recent = self._threaded_recent
+            self._threaded_recent = cost if recent == 0.0 else 0.5 * (recent + cost)
 
     def _finish(self, bad: int) -> int:
         """After an advance: the owner's time, a user field's error; returns ``bad``."""

@@ -91,6 +91,53 @@ def test_automatic_threads_start_serial_and_take_more_once_a_step_costs_enough()
     assert BatchSystem(chain(), 3, num_threads=8).threads_for(1) == 3  # one copy per thread
 
 
+def test_automatic_threads_take_the_faster_way_and_recheck_the_other() -> None:
+    from sim import batch as batch_module
+
+    bs = randomised(8)
+    bs.advance(0.002, 5, "rk4")  # compiles or loads
+    bs.advance(0.002, 5, "rk4")  # timed serially
+    steps = int(batch_module.PARALLEL_MIN_SECONDS / (bs._serial_cost * bs.num)) + 1
+    cores = min(available_cores(), bs.num)
+    if cores == 1:
+        pytest.skip("one core: an automatic batch never threads")
+    assert bs.threads_for(steps) == cores  # threads not timed yet: tried
+    # the threaded advances timed slower than the serial ones (the other cores busy): serial,
+    # but every RECHECK_EVERY-th advance threaded again, so an idle machine is noticed
+    bs._serial_recent, bs._threaded_recent = 1e-6, 2e-6
+    ways = []
+    for k in range(2 * batch_module.RECHECK_EVERY):
+        bs._auto_calls = k
+        ways.append(bs.threads_for(steps))
+    assert ways.count(cores) == 2 and ways[batch_module.RECHECK_EVERY - 1] == cores
+    assert set(ways) == {1, cores}
+    # threaded faster (an idle machine): threads, with a serial recheck as often
+    bs._threaded_recent = 0.5e-6
+    ways = []
+    for k in range(2 * batch_module.RECHECK_EVERY):
+        bs._auto_calls = k
+        ways.append(bs.threads_for(steps))
+    assert ways.count(1) == 2 and ways[batch_module.RECHECK_EVERY - 1] == 1
+    assert bs.threads_for(0) == 1  # an advance too cheap for threads, whatever was timed
+
+
+def test_automatic_threads_time_both_ways_and_give_the_same_bits() -> None:
+    from sim import batch as batch_module
+
+    auto, serial = randomised(16), randomised(16, num_threads=1)
+    auto.advance(0.002, 5, "rk4")
+    auto.advance(0.002, 5, "rk4")
+    serial.advance(0.002, 10, "rk4")
+    steps = int(batch_module.PARALLEL_MIN_SECONDS / (auto._serial_cost * auto.num)) + 1
+    for _ in range(batch_module.RECHECK_EVERY + 3):
+        auto.advance(0.002, steps, "rk4")
+        serial.advance(0.002, steps, "rk4")
+    assert auto._serial_recent > 0.0
+    if min(available_cores(), auto.num) > 1:
+        assert auto._threaded_recent > 0.0 and auto._pooled
+    assert np.array_equal(auto.Y, serial.Y) and np.array_equal(auto.t, serial.t)
+
+
 def test_copy_position_does_not_matter() -> None:
     bs = randomised(8)
     flipped = randomised(8)
