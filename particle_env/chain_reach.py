@@ -10,8 +10,13 @@ import numpy as np
 import sim
 from sim import validate as ck
 
-from ._base import Check, ParticleEnv, Start, uniform_param
+from ._base import MAX_ABS, Check, ParticleEnv, Start, uniform_param
 from .vector import ParticleVectorEnv
+
+#: the longest chain (m, rest length ``(n - 1) spacing``): a tenth of the divergence bound
+#: ``MAX_ABS`` of the state, so that the start, the target and the distances stay finite (a
+#: spacing of 1e300 m gave infinite distances and rewards)
+MAX_LENGTH = 0.1 * MAX_ABS
 
 
 class ChainReachEnv(ParticleEnv):
@@ -65,10 +70,13 @@ class ChainReachEnv(ParticleEnv):
     - ``render_mode``: None, "rgb_array" or "human" (3-D is drawn from the side, x-z).
 
     Allowed: n_particles an integer in [2, 2**20] (``sim.validate.MAX_ENV_PARTICLES``), dim
-    the integer 2 or 3; mass, spacing, max_force,
-    target_radius, dt > 0; stiffness, damping, friction, ctrl_cost, success_bonus >= 0; all
-    finite real numbers (no bools or strings), ranges with low <= high; substeps an integer
-    >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options likewise.
+    the integer 2 or 3; spacing in (0, 1e5 / (n_particles - 1)] m (``MAX_LENGTH``: the chain at
+    most 1e5 m long, a tenth of the state's divergence bound, so that its start, target and
+    distances stay finite; positions beyond the observation's 10 m are clipped); mass,
+    max_force, target_radius, dt > 0; stiffness, damping, friction, ctrl_cost, success_bonus
+    >= 0; all finite real numbers (no bools or strings), ranges with low <= high; substeps an
+    integer >= 1. Anything else raises ``ValueError`` naming the argument; ``reset`` options
+    likewise.
 
     ## Version History
     - v0: initial version.
@@ -91,7 +99,11 @@ class ChainReachEnv(ParticleEnv):
                  dt: float = 0.05, substeps: int = 4, render_mode: str | None = None) -> None:
         self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         n_particles = ck.integer("n_particles", n_particles, 2, ck.MAX_ENV_PARTICLES)
-        spacing = ck.positive("spacing", spacing, "m")
+        most = MAX_LENGTH / (n_particles - 1)
+        spacing = ck.real(
+            "spacing", spacing, f"in (0, {MAX_LENGTH:g} / (n_particles - 1)] = (0, {most:.4g}] "
+            f"(m: a chain at most {MAX_LENGTH:g} m long, a tenth of the state's divergence bound "
+            f"{MAX_ABS:g} m)", lambda v: 0.0 < v <= most)
         dim = ck.one_of("dim", dim, (2, 3))
         self.n_particles, self.dim, self.spacing = n_particles, dim, spacing
         checks = self.option_checks
@@ -113,7 +125,7 @@ class ChainReachEnv(ParticleEnv):
         up[-1] = 1.0
         g = -9.81 * up
         pairs = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
-        ps = sim.ParticleSystem(x, m=self.ranges["mass"][0], max_abs=1e6)
+        ps = sim.ParticleSystem(x, m=self.ranges["mass"][0], max_abs=MAX_ABS)
         ps.add(sim.Gravity(g), sim.ViscousDrag(0.01),
                sim.DampedSprings(pairs, self.ranges["stiffness"][0], self.ranges["damping"][0],
                                  rest=spacing),

@@ -76,8 +76,8 @@ def _arg_cases() -> list[tuple[str, dict[str, Any], str, str]]:
         (CHAIN, {"dim": 2.0}, "dim", r"one of 2, 3"),  # was a bare TypeError
         (CHAIN, {"dim": True}, "dim", r"one of 2, 3"),
         (CHAIN, {"dim": 4}, "dim", r"one of 2, 3"),
-        (CHAIN, {"spacing": NAN}, "spacing", POS),
-        (CHAIN, {"spacing": INF}, "spacing", POS),
+        (CHAIN, {"spacing": NAN}, "spacing", r"in \(0, 100000 / \(n_particles - 1\)\]"),
+        (CHAIN, {"spacing": INF}, "spacing", r"in \(0, 100000 / \(n_particles - 1\)\]"),
         (CHAIN, {"spacing": "0.1"}, "spacing", REAL),
         (CHAIN, {"mass": (0.1, NAN)}, "mass", MASS),
         (CHAIN, {"mass": np.array([0.1, 0.2, 0.3])}, "mass", "a range"),
@@ -419,6 +419,10 @@ BOUND_CASES: list[tuple[type, dict[str, Any], str, str]] = [
     (LIFT, {"spacing": 1e300}, "spacing",
      r"in \(0, 2\.94 / \(n_particles - 1\)\] = \(0, 0\.4202\] \(m: a chain at most 2\.94 m"),
     (LIFT, {"spacing": 1.0, "n_particles": 4}, "spacing", r"= \(0, 0\.9804\]"),
+    (CHAIN_ENV, {"spacing": 1e300}, "spacing",
+     r"in \(0, 100000 / \(n_particles - 1\)\] = \(0, 1\.429e\+04\] \(m: a chain at most "
+     r"100000 m long"),
+    (CHAIN_ENV, {"spacing": 2.5e4, "n_particles": 6}, "spacing", r"= \(0, 2e\+04\]"),
     (CLOTH, {"spacing": 1e300}, "spacing",
      r"in \(0, 1\.9 / \(n_side - 1\)\] = \(0, 0\.1727\] \(m: the flat cloth at most 1\.9 m"),
     (CLOTH, {"spacing": 0.7, "n_side": 4}, "spacing", r"= \(0, 0\.6333\]"),
@@ -455,6 +459,7 @@ AT_THE_BOUNDS: list[tuple[type, dict[str, Any]]] = [
     (HERD, {"half_size": 1e5, "spawn_half_size": 1e5, "scatter_radius": 1e5}),
     (MAGNET, {"half_size": 1e5, "thrust": 1e5, "drag": 1.0}),
     (LIFT, {"spacing": particle_env.chain_lift.MAX_LENGTH / 7}),
+    (CHAIN_ENV, {"spacing": particle_env.chain_reach.MAX_LENGTH / 7}),
     (CLOTH, {"spacing": 1.9 / 11}),
     (WALKER, {"spacing": 1.25e4}),
 ]
