@@ -48,6 +48,10 @@ SCENE_PARAMETERS = {"mass": "set_mass (every particle, kg)",
                     "field": "set_magnetic_field (T)",
                     "vortex_strength": "set_vortex (vortex 0's magnitude)"}
 MAX_ABS = 1e6  # a state entry beyond this (m or m/s) counts as divergence
+#: the largest size (m) or speed (m/s) a task's constructor takes (a workspace's half size, a
+#: chain's or a body's length, a cruising speed): a tenth of ``MAX_ABS``, so that a start, its
+#: distances and the observation's bounds stay finite and far inside the divergence bound
+MAX_EXTENT = 0.1 * MAX_ABS
 
 
 class PhysicsDivergenceWarning(UserWarning):

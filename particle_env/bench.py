@@ -134,7 +134,7 @@ def ceiling_timers(seconds: float, calls: int) -> tuple[Callable[[], float],
 
     from sim.threads import pool
 
-    spin = njit(nogil=True, cache=True)(_spin)
+    spin = njit(nogil=True)(_spin)  # not cached: it compiles in a fraction of a second
     out = np.zeros(2)
     spin(out, 0, 1000)
     start = time.perf_counter()

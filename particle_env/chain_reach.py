@@ -10,13 +10,10 @@ import numpy as np
 import sim
 from sim import validate as ck
 
-from ._base import MAX_ABS, Check, ParticleEnv, Start, uniform_param
+from ._base import MAX_ABS, MAX_EXTENT, Check, ParticleEnv, Start, uniform_param
 from .vector import ParticleVectorEnv
 
-#: the longest chain (m, rest length ``(n - 1) spacing``): a tenth of the divergence bound
-#: ``MAX_ABS`` of the state, so that the start, the target and the distances stay finite (a
-#: spacing of 1e300 m gave infinite distances and rewards)
-MAX_LENGTH = 0.1 * MAX_ABS
+MAX_LENGTH = MAX_EXTENT  # the longest chain (m, rest length ``(n - 1) spacing``)
 
 
 class ChainReachEnv(ParticleEnv):

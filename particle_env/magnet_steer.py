@@ -15,18 +15,16 @@ from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
-from ._base import MAX_ABS, Check, Start
+from ._base import MAX_ABS, MAX_EXTENT, Check, Start
 from ._render import BACKGROUND, GROUND, HEAD, PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
 N_WAYPOINTS = 3
 
-#: the largest ``half_size`` (m) and cruising speed ``thrust / drag`` (m/s): a tenth of the
-#: divergence bound ``MAX_ABS`` of the state, so that the box, the speed and the observation's
-#: bounds (2.83 half_size, 2 v0) stay finite and far inside it (a box of 1e160 m gave infinite
-#: distances and NaN rewards, thrust / drag = 2e300 m/s infinite observations)
-MAX_HALF_SIZE = 0.1 * MAX_ABS
-MAX_SPEED = 0.1 * MAX_ABS
+#: the largest ``half_size`` (m) and cruising speed ``thrust / drag`` (m/s), so that the box,
+#: the speed and the observation's bounds (2.83 half_size, 2 v0) stay finite
+MAX_HALF_SIZE = MAX_EXTENT
+MAX_SPEED = MAX_EXTENT
 
 # entries of a copy's task state
 T_WAYPOINTS = 0  # the waypoints (x0, y0, x1, y1, x2, y2) (m)

@@ -15,7 +15,7 @@ from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
-from ._base import MAX_ABS, Check, Start, uniform_param
+from ._base import MAX_ABS, MAX_EXTENT, Check, Start, uniform_param
 from ._render import PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
@@ -25,10 +25,8 @@ REST_MIN, REST_MAX = 0.75, 1.25
 #: the muscle presets (``muscles=``): which of the lattice's springs are muscles
 MUSCLE_SETS = ("outer_rows", "horizontal", "vertical", "diagonal", "structural", "all")
 MAX_SIDE = 32  # the most columns or rows of the lattice
-#: the largest body (m, ``(columns + rows) spacing``, the observation's position bound): a
-#: tenth of the divergence bound ``MAX_ABS`` of the state, so that the body, its springs' rest
-#: lengths and the observation's bounds stay finite and far inside it
-MAX_SIZE = 0.1 * MAX_ABS
+#: the largest body (m, ``(columns + rows) spacing``, the observation's position bound)
+MAX_SIZE = MAX_EXTENT
 
 # entries of a copy's task state
 T_START = 0  # the centre of mass's x at the start (m)

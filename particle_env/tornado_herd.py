@@ -16,15 +16,14 @@ from sim import validate as ck
 from sim.batch import BatchSystem
 
 from . import _kernels as kern
-from ._base import MAX_ABS, Check, Start
+from ._base import MAX_ABS, MAX_EXTENT, Check, Start
 from ._render import PARTICLE, TARGET, Canvas
 from .actuated import ActuatedEnv, ActuatedVectorEnv
 
 GRAVITY = 9.81  # m/s^2
-#: the largest ``half_size`` (m): a tenth of the divergence bound ``MAX_ABS`` of the state, so
-#: that the workspace, the particles scattered and herded in it and the observation's bounds
-#: (2 half_size) stay finite and far inside it (at 1e160 m the distances overflowed to NaN)
-MAX_HALF_SIZE = 0.1 * MAX_ABS
+#: the largest ``half_size`` (m), so that the workspace, the particles in it and the
+#: observation's bounds (2 half_size) stay finite
+MAX_HALF_SIZE = MAX_EXTENT
 
 # the task state's columns (per copy)
 T_CX = 0  # tornado axis x (m)

@@ -763,8 +763,7 @@ class ParticleSystem:
         if rest <= 0.0:
             return
         least = LEAST_STEP * max(1.0, abs(t))
-        whole = t + dt * (1.0 + 1e-9) >= t_end  # as the kernel: one step to the end
-        first, (name, given) = (rest, span) if whole else (dt, ("dt", dt))
+        first, (name, given) = (rest, span) if rest <= dt else (dt, ("dt", dt))
         if first <= least:
             raise ValueError(
                 f"{name} must be more than {least:.3g} s for method={method!r} at t = {t:.6g} s "
